@@ -1,0 +1,1 @@
+"""Packaged parameter sets (TOML) and golden data; see README in this folder."""

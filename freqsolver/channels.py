@@ -1,0 +1,88 @@
+"""The channel vocabulary shared by freqsolver, timesim and verify.
+
+Motion channels have a base name and a quantity suffix ``.disp``, ``.vel``
+or ``.acc``; force channels have no suffix::
+
+    carbody.bounce  carbody.pitch  bogie1.bounce  bogie1.pitch  bogie2.bounce  bogie2.pitch
+    wheelset1.bounce .. wheelset4.bounce
+    rail1 .. rail4          rail deflection under wheel j
+    sleeper1 .. sleeper4    sleeper at the lower-x end of the bay holding wheel j
+    ballast1 .. ballast4    ballast block under that sleeper
+    irregularity1 .. irregularity4   profile input at wheel j
+    contact1.force .. contact4.force dynamic wheel-rail force [N], compression positive
+
+Units: translations m, m/s, m/s^2; pitch rad, rad/s, rad/s^2; PSDs are
+the square of the unit per Hz.
+"""
+
+from __future__ import annotations
+
+from .errors import ModelInputError
+
+__all__ = [
+    "MOTION_BASES", "FORCE_CHANNELS", "QUANTITIES", "ALL_CHANNELS",
+    "parse", "unit", "psd_unit", "quantity_order", "group",
+]
+
+NW = 4
+MOTION_BASES: tuple[str, ...] = (
+    ("carbody.bounce", "carbody.pitch", "bogie1.bounce", "bogie1.pitch", "bogie2.bounce", "bogie2.pitch")
+    + tuple(f"wheelset{j}.bounce" for j in range(1, NW + 1))
+    + tuple(f"rail{j}" for j in range(1, NW + 1))
+    + tuple(f"sleeper{j}" for j in range(1, NW + 1))
+    + tuple(f"ballast{j}" for j in range(1, NW + 1))
+    + tuple(f"irregularity{j}" for j in range(1, NW + 1))
+)
+FORCE_CHANNELS: tuple[str, ...] = tuple(f"contact{j}.force" for j in range(1, NW + 1))
+QUANTITIES = ("disp", "vel", "acc")
+_ORDER = {"disp": 0, "vel": 1, "acc": 2}
+ALL_CHANNELS: tuple[str, ...] = tuple(f"{b}.{q}" for b in MOTION_BASES for q in QUANTITIES) + FORCE_CHANNELS
+
+
+def parse(name: str) -> tuple[str, str]:
+    """Split a channel name into ``(base, quantity)``.
+
+    ``"rail1.acc" -> ("rail1", "acc")``; ``"contact2.force" -> ("contact2.force", "force")``;
+    a bare motion base means displacement: ``"carbody.bounce" -> ("carbody.bounce", "disp")``.
+
+    Raises
+    ------
+    ModelInputError
+        For a name outside the vocabulary.
+    """
+    if name in FORCE_CHANNELS:
+        return name, "force"
+    if name in MOTION_BASES:
+        return name, "disp"
+    base, _, q = name.rpartition(".")
+    if base in MOTION_BASES and q in QUANTITIES:
+        return base, q
+    raise ModelInputError("channel", name, "unknown channel; valid: " + ", ".join(ALL_CHANNELS))
+
+
+def quantity_order(quantity: str) -> int:
+    """Time-derivative order of a quantity: disp 0, vel 1, acc 2, force 0."""
+    return _ORDER.get(quantity, 0)
+
+
+def unit(name: str) -> str:
+    """SI unit of a channel's signal, e.g. ``"m/s^2"``, ``"rad"``, ``"N"``."""
+    base, q = parse(name)
+    if q == "force":
+        return "N"
+    u = "rad" if base.endswith("pitch") else "m"
+    return {"disp": u, "vel": f"{u}/s", "acc": f"{u}/s^2"}[q]
+
+
+def psd_unit(name: str) -> str:
+    """Unit of a channel's one-sided PSD, e.g. ``"(m/s^2)^2/Hz"``."""
+    u = unit(name)
+    return f"{u}^2/Hz" if "/" not in u else f"({u})^2/Hz"
+
+
+def group(name: str) -> str:
+    """Signal group of a channel (``carbody``, ``bogie1``, ``wheelset``, ``contact``,
+    ``rail``, ``sleeper``, ``ballast``, ``irregularity``), for plots and logs."""
+    base, _ = parse(name)
+    head = base.split(".")[0]
+    return head.rstrip("0123456789") if not head.startswith("bogie") else head

@@ -1,0 +1,214 @@
+"""The rail as an Euler-Bernoulli beam: exact span dynamic stiffness and Hermite elements.
+
+End degrees of freedom of a span of length L are ``(w1, theta1, w2, theta2)``
+(deflection up [m], rotation dw/dx [rad]); the conjugate end forces are
+``(P1, M1, P2, M2)`` [N, N m], applied to the span from outside. Time
+dependence ``exp(+i omega t)``; the dynamic stiffness is ``K - omega^2 M`` for
+the element and its exact counterpart for the span.
+
+This module is shared by the frequency solver (exact or element spans) and by
+the time-domain model (elements), so both integrate the same rail.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "span_stiffness_exact",
+    "hermite_element",
+    "hermite_shape",
+    "span_stiffness_fe",
+    "pinned_pinned_frequency",
+]
+
+
+def _krylov(x: np.ndarray, nterms: int = 30):
+    """Krylov functions S, T, U, V of real x >= 0 by their all-positive series.
+
+    S = (cosh+cos)/2, T = (sinh+sin)/2, U = (cosh-cos)/2, V = (sinh-sin)/2.
+    The series have no cancellation (unlike the closed forms at small x), so
+    the dynamic stiffness stays exact down to omega -> 0.
+    """
+    x = np.asarray(x, dtype=float)
+    x4 = x**4
+    out = []
+    for start in range(4):
+        term = x**start / math.factorial(start)
+        acc = term.copy()
+        for k in range(1, nterms):
+            n0 = 4 * k + start
+            term = term * x4 / ((n0 - 3) * (n0 - 2) * (n0 - 1) * n0)
+            acc = acc + term
+        out.append(acc)
+    return out  # S, T, U, V
+
+
+def span_stiffness_exact(EI: float, m: float, L: float, omega) -> np.ndarray:
+    """Exact dynamic stiffness of an undamped Euler-Bernoulli span.
+
+    Parameters
+    ----------
+    EI : float
+        Bending stiffness [N m^2].
+    m : float
+        Mass per length [kg/m].
+    L : float
+        Span length [m], > 0.
+    omega : array_like, shape (nf,)
+        Angular frequencies [rad/s], >= 0, with ``beta L = (omega^2 m/EI)^(1/4) L <= 8``.
+
+    Returns
+    -------
+    ndarray, shape (4, 4, nf), complex
+        Stiffness relating ``(w1, th1, w2, th2)`` to ``(P1, M1, P2, M2)``.
+    """
+    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    beta = (omega**2 * m / EI) ** 0.25
+    x = beta * L
+    if np.any(x > 8.0):
+        raise ValueError("span_stiffness_exact: beta*L > 8 is outside the series' accuracy")
+    S, Tk, U, V = _krylov(x)
+    # From s(L) = Phi s(0) with s = (w, w'/b, w''/b^2, w'''/b^3): unknown
+    # (c0, e0) from the end deflections, then the end forces
+    # P1 = EI b^3 e0, M1 = -EI b^2 c0, P2 = -EI b^3 eL, M2 = EI b^2 cL.
+    # Dividing through by the powers of b analytically keeps omega = 0 finite:
+    # write everything in units of L: b^k = x^k / L^k.
+    det = U * U - Tk * V  # det Phi12; ~ x^4/12 for small x
+    # Phi12^-1 = [[U, -V], [-T, U]] / det ; Phi11 = [[S, T], [V, S]]
+    # With a = (w1, L th1 / x) and y = (w2, L th2 / x):
+    # (c0, e0) = Phi12^-1 (y - Phi11 a); (cL, eL) = Phi21 a + Phi22 (c0, e0)
+    nf = omega.size
+    K = np.zeros((4, 4, nf))
+    err = np.seterr(divide="ignore", invalid="ignore")
+    for col in range(4):
+        d = np.zeros((4, nf))
+        d[col] = 1.0
+        # a0 = w1, b0 = th1/beta -> in x-units: th1 * L / x; handle x -> 0 by
+        # carrying the factor 1/x through the expressions below.
+        w1, t1, w2, t2 = d
+        # Use scaled unknowns c0 x^?: multiply the whole solve by x (exact algebra):
+        #   A = (w1 x, t1 L), Y = (w2 x, t2 L)  are x * (a0, b0), x * (aL, bL)
+        a0x, b0x = w1 * x, t1 * L
+        aLx, bLx = w2 * x, t2 * L
+        r0 = aLx - (S * a0x + Tk * b0x)
+        r1 = bLx - (V * a0x + S * b0x)
+        c0x = (U * r0 - V * r1) / det
+        e0x = (-Tk * r0 + U * r1) / det
+        cLx = U * a0x + V * b0x + S * c0x + Tk * e0x
+        eLx = Tk * a0x + U * b0x + V * c0x + S * e0x
+        # forces: P = EI b^3 e = EI x^3/L^3 * (e0x / x) = EI x^2 e0x / L^3
+        K[0, col] = EI * x**2 * e0x / L**3
+        K[1, col] = -EI * x * c0x / L**2
+        K[2, col] = -EI * x**2 * eLx / L**3
+        K[3, col] = EI * x * cLx / L**2
+    np.seterr(**err)
+    # at x -> 0 the ratios above are 0/0 only through x^k/det ~ x^k/x^4; fix
+    # the exactly-static frequencies with the static Hermite matrix.
+    small = x < 1e-3
+    if np.any(small):
+        Ks, Ms = hermite_element(EI, m, L)
+        K[:, :, small] = Ks[:, :, None] - (omega[small] ** 2)[None, None, :] * Ms[:, :, None]
+    return K.astype(complex)
+
+
+def hermite_element(EI: float, m: float, L: float) -> tuple[np.ndarray, np.ndarray]:
+    """Stiffness and consistent mass of a Hermite-cubic beam element.
+
+    Parameters
+    ----------
+    EI : float
+        Bending stiffness [N m^2].
+    m : float
+        Mass per length [kg/m].
+    L : float
+        Element length [m].
+
+    Returns
+    -------
+    K, M : ndarray, shape (4, 4)
+        [N/m, N, N m] and [kg, kg m, kg m^2] blocks for ``(w1, th1, w2, th2)``.
+    """
+    K = EI / L**3 * np.array([
+        [12.0, 6 * L, -12.0, 6 * L],
+        [6 * L, 4 * L * L, -6 * L, 2 * L * L],
+        [-12.0, -6 * L, 12.0, -6 * L],
+        [6 * L, 2 * L * L, -6 * L, 4 * L * L],
+    ])
+    M = m * L / 420.0 * np.array([
+        [156.0, 22 * L, 54.0, -13 * L],
+        [22 * L, 4 * L * L, 13 * L, -3 * L * L],
+        [54.0, 13 * L, 156.0, -22 * L],
+        [-13 * L, -3 * L * L, -22 * L, 4 * L * L],
+    ])
+    return K, M
+
+
+def hermite_shape(s, L: float, derivative: int = 0) -> np.ndarray:
+    """Hermite shape functions (or derivatives) at local coordinate ``s`` [m].
+
+    Parameters
+    ----------
+    s : float or array_like, shape (n,)
+        Position along the element, 0 <= s <= L [m].
+    L : float
+        Element length [m].
+    derivative : {0, 1, 2}
+        0: w = N . d; 1: dw/ds; 2: d^2w/ds^2.
+
+    Returns
+    -------
+    ndarray, shape (4,) or (4, n)
+    """
+    s = np.asarray(s, dtype=float)
+    e = s / L
+    if derivative == 0:
+        N = [1 - 3 * e**2 + 2 * e**3, L * (e - 2 * e**2 + e**3), 3 * e**2 - 2 * e**3, L * (-(e**2) + e**3)]
+    elif derivative == 1:
+        N = [(-6 * e + 6 * e**2) / L, 1 - 4 * e + 3 * e**2, (6 * e - 6 * e**2) / L, -2 * e + 3 * e**2]
+    elif derivative == 2:
+        N = [(-6 + 12 * e) / L**2, (-4 + 6 * e) / L, (6 - 12 * e) / L**2, (-2 + 6 * e) / L]
+    else:
+        raise ValueError("derivative must be 0, 1 or 2")
+    return np.array(N)
+
+
+def span_stiffness_fe(EI: float, m: float, L: float, n_el: int, omega) -> np.ndarray:
+    """Dynamic stiffness of a span of ``n_el`` equal Hermite elements, interior nodes condensed.
+
+    Parameters
+    ----------
+    EI, m, L : float
+        As :func:`span_stiffness_exact`.
+    n_el : int
+        Number of elements, >= 1.
+    omega : array_like, shape (nf,)
+        Angular frequencies [rad/s].
+
+    Returns
+    -------
+    ndarray, shape (4, 4, nf), complex
+    """
+    from .linalg import solve2, mm
+
+    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    Ke, Me = hermite_element(EI, m, L / n_el)
+    De = Ke[:, :, None] - omega[None, None, :] ** 2 * Me[:, :, None]
+    De = De.astype(complex)
+    # two-port (A = block 00, B = block 0k, Ckk) grown element by element
+    A, B, C = De[:2, :2], De[:2, 2:], De[2:, 2:]
+    for _ in range(n_el - 1):
+        piv = C + De[:2, :2]
+        sol = solve2(piv, np.concatenate([B.transpose(1, 0, 2), De[:2, 2:]], axis=1))
+        X, Y = sol[:, :2], sol[:, 2:]
+        A = A - mm(B, X)
+        B = -mm(B, Y)
+        C = De[2:, 2:] - mm(De[:2, 2:].transpose(1, 0, 2), Y)
+    return np.concatenate([np.concatenate([A, B], axis=1), np.concatenate([B.transpose(1, 0, 2), C], axis=1)], axis=0)
+
+
+def pinned_pinned_frequency(EI: float, m: float, L: float) -> float:
+    """First pinned-pinned frequency of a span [Hz]: ``pi/(2 L^2) sqrt(EI/m)``."""
+    return math.pi / (2 * L * L) * math.sqrt(EI / m)

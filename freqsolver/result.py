@@ -1,0 +1,149 @@
+"""The immutable result of a random-response solve."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .channels import ALL_CHANNELS, FORCE_CHANNELS, MOTION_BASES, parse, psd_unit, quantity_order
+from .errors import ModelInputError
+from .params import System
+
+__all__ = ["RandomResponse", "band_integral"]
+
+_BASES = MOTION_BASES + FORCE_CHANNELS
+_INDEX = {b: i for i, b in enumerate(_BASES)}
+
+
+def band_integral(f: np.ndarray, y: np.ndarray, band: tuple[float, float] | None) -> np.ndarray:
+    """Trapezoidal integral of ``y`` over ``f`` within a band, along the last axis.
+
+    Parameters
+    ----------
+    f : ndarray, shape (nf,)
+        Strictly increasing frequencies [Hz].
+    y : ndarray, shape (..., nf)
+        Integrand sampled at ``f``.
+    band : (f1, f2) or None
+        Band edges [Hz] inside ``[f[0], f[-1]]``; the integrand is linearly
+        interpolated at the edges. None: the whole grid.
+    """
+    if band is None:
+        return np.trapezoid(y, f, axis=-1)
+    f1, f2 = float(band[0]), float(band[1])
+    if not (f[0] * (1 - 1e-12) <= f1 < f2 <= f[-1] * (1 + 1e-12)):
+        raise ModelInputError("band", band, f"need f1 < f2 within the solved range {f[0]:.6g}..{f[-1]:.6g} Hz")
+    inside = (f > f1) & (f < f2)
+    fb = np.concatenate([[f1], f[inside], [f2]])
+    y = np.asarray(y)
+    interp = lambda x: np.stack([np.interp(x, f, row) for row in y.reshape(-1, f.size)]).reshape(y.shape[:-1])
+    yb = np.concatenate([interp(f1)[..., None], y[..., inside], interp(f2)[..., None]], axis=-1)
+    return np.trapezoid(yb, fb, axis=-1)
+
+
+@dataclass(frozen=True, eq=False)
+class RandomResponse:
+    """Stationary random response of the vehicle-track system (pseudo-excitation result).
+
+    Attributes
+    ----------
+    f : ndarray, shape (nf,)
+        Frequencies [Hz], strictly increasing.
+    speed : float
+        Vehicle speed [m/s].
+    coupling : str
+        ``"coupled"`` or ``"independent"``.
+    system : System
+        The parameters this result came from.
+    S_r : ndarray, shape (nf,)
+        One-sided temporal PSD of the irregularity at each wheel [m^2/Hz].
+    H : ndarray, shape (nbase, nf), complex
+        Transfer functions of the displacement (or force) of every base
+        channel for the irregularity ``r_j = exp(-i omega x_j / v)``, i.e. per
+        metre of profile at wheel 1 [m/m, rad/m, N/m].
+    track_offsets : tuple of float
+        Position of wheel j past the sleeper behind it [m].
+    """
+
+    f: np.ndarray
+    speed: float
+    coupling: str
+    system: System
+    S_r: np.ndarray
+    H: np.ndarray = field(repr=False)
+    track_offsets: tuple = ()
+
+    def __post_init__(self):
+        for name in ("f", "S_r", "H"):
+            arr = np.array(getattr(self, name), copy=True)
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Angular frequencies [rad/s], shape (nf,)."""
+        return 2 * np.pi * self.f
+
+    @property
+    def speed_kmh(self) -> float:
+        """Vehicle speed [km/h]."""
+        return self.speed * 3.6
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Every channel name this result serves (the project vocabulary)."""
+        return ALL_CHANNELS
+
+    def transfer(self, name: str) -> np.ndarray:
+        """Complex transfer function of a channel per metre of profile at wheel 1, shape (nf,).
+
+        Velocity and acceleration are ``i omega`` and ``-omega^2`` times the displacement.
+        """
+        base, q = parse(name)
+        return self.H[_INDEX[base]] * (1j * self.omega) ** quantity_order(q)
+
+    def psd(self, name: str) -> np.ndarray:
+        """One-sided PSD of a channel, shape (nf,), in the square of its unit per Hz."""
+        return np.abs(self.transfer(name)) ** 2 * self.S_r
+
+    def csd(self, a: str, b: str) -> np.ndarray:
+        """One-sided cross-spectral density ``S_ab = conj(H_a) H_b S_r``, shape (nf,)."""
+        return np.conj(self.transfer(a)) * self.transfer(b) * self.S_r
+
+    def csd_matrix(self, names) -> np.ndarray:
+        """Cross-spectral matrix ``S_y = H^* S_r H^T`` of several channels, shape (n, n, nf).
+
+        Hermitian positive semidefinite at every frequency (rank one: a single
+        coherent input drives every channel).
+        """
+        Hs = np.stack([self.transfer(n) for n in names])
+        return np.conj(Hs)[:, None, :] * Hs[None, :, :] * self.S_r
+
+    def moment(self, name: str, k: int = 0, band: tuple[float, float] | None = None) -> float:
+        """Spectral moment ``m_k = int f^k S(f) df`` over a band [unit^2 Hz^k]."""
+        return float(band_integral(self.f, self.f**k * self.psd(name), band))
+
+    def variance(self, name: str, band: tuple[float, float] | None = None) -> float:
+        """Variance over a band (default: the solved range), ``m_0`` [unit^2]."""
+        return self.moment(name, 0, band)
+
+    def rms(self, name: str, band: tuple[float, float] | None = None) -> float:
+        """RMS value over a band (default: the solved range) [unit]."""
+        return float(np.sqrt(self.variance(name, band)))
+
+    def psd_unit(self, name: str) -> str:
+        """Unit of :meth:`psd` for a channel."""
+        return psd_unit(name)
+
+    def table(self, names=None) -> tuple[list[str], np.ndarray]:
+        """Column names and a ``(nf, 1 + n)`` array: ``f_hz`` and the PSD of each channel."""
+        names = list(self.channels if names is None else names)
+        data = np.column_stack([self.f] + [self.psd(n) for n in names])
+        return ["f_hz"] + names, data
+
+    def plot(self, names=("carbody.bounce.acc", "bogie1.bounce.acc", "contact1.force", "rail1.acc"), ax=None):
+        """Plot PSDs of some channels (matplotlib, imported lazily). Returns the axes."""
+        from .plotting import plot_psds
+
+        return plot_psds([self], list(names), ax=ax)

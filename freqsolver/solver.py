@@ -1,0 +1,114 @@
+"""``solve``: the random response of the vehicle on the infinite periodic track."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import ModelInputError
+from .params import System
+from .pem import pem_solve
+from .periodic import PeriodicTrack, max_frequency
+from .result import RandomResponse
+from .spectra import spectrum_from_params, temporal_psd
+from .vehicle import vehicle_model
+
+__all__ = ["solve", "default_frequencies", "check_speed", "check_frequencies", "wheel_positions"]
+
+
+def default_frequencies(fmin: float = 0.2, fmax: float = 100.0, n: int = 2000) -> np.ndarray:
+    """Log-spaced frequency grid [Hz], shape (n,) (default: the paper's 0.2-100 Hz)."""
+    if not (fmin > 0 and math.isfinite(fmin)):
+        raise ModelInputError("fmin", fmin, "must be a finite number > 0 Hz")
+    if not (fmax > fmin and math.isfinite(fmax)):
+        raise ModelInputError("fmax", fmax, f"must be a finite number > fmin = {fmin} Hz")
+    if not (isinstance(n, (int, np.integer)) and n >= 2):
+        raise ModelInputError("n", n, "must be a whole number >= 2")
+    return np.geomspace(fmin, fmax, int(n))
+
+
+def check_speed(speed=None, speed_kmh=None) -> float:
+    """Resolve ``speed`` [m/s] or ``speed_kmh`` [km/h] (exactly one) to m/s, validated."""
+    if (speed is None) == (speed_kmh is None):
+        raise ModelInputError("speed", (speed, speed_kmh), "give exactly one of speed [m/s] or speed_kmh [km/h]")
+    name, val = ("speed", speed) if speed is not None else ("speed_kmh", speed_kmh)
+    if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)) or not math.isfinite(val) or val <= 0:
+        raise ModelInputError(name, val, "must be a finite number > 0")
+    return float(val) if speed is not None else float(val) / 3.6
+
+
+def check_frequencies(f, system: System) -> np.ndarray:
+    """Validate a frequency grid [Hz]: 1-D, finite, > 0, strictly increasing, within the model's range."""
+    arr = np.asarray(f, dtype=float) if not isinstance(f, str) else None
+    if arr is None or arr.ndim != 1 or arr.size < 1:
+        raise ModelInputError("f", f, "must be a 1-D array of frequencies in Hz")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ModelInputError("f", f"{arr.min()}..{arr.max()}", "frequencies must be finite and > 0 Hz")
+    if arr.size > 1 and np.any(np.diff(arr) <= 0):
+        raise ModelInputError("f", "grid", "frequencies must be strictly increasing")
+    fmax = max_frequency(system.track)
+    if arr[-1] > fmax:
+        raise ModelInputError("f", float(arr[-1]), f"must be <= {fmax:.1f} Hz for this track "
+                              "(0.95 x the pinned-pinned frequency of one bay: the Euler-Bernoulli rail ends there)")
+    return arr
+
+
+def wheel_positions(system: System) -> np.ndarray:
+    """Track positions [m] of wheels 1..4 (sleeper 0 at x = 0, wheel 1 at ``layout.wheel1_offset``)."""
+    return system.layout.wheel1_offset - np.asarray(system.vehicle.wheel_x)
+
+
+def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: float | None = None,
+          coupling: str = "coupled", spectrum=None) -> RandomResponse:
+    """Random response of the vehicle on the infinite periodic track (pseudo-excitation method).
+
+    Parameters
+    ----------
+    system : System
+        From :func:`freqsolver.load_system`.
+    speed_kmh : float, optional
+        Vehicle speed [km/h] (or give ``speed`` in m/s; exactly one).
+    f : array_like, shape (nf,), optional
+        Strictly increasing frequencies [Hz]. Default: 2000 log-spaced, 0.2-100 Hz.
+    speed : float, optional
+        Vehicle speed [m/s].
+    coupling : {"coupled", "independent"}
+        ``"coupled"`` (default): one infinite track carries all four wheels;
+        ``"independent"``: each wheel on its own track (paper Eq. 8).
+    spectrum : callable, optional
+        Spatial irregularity PSD ``S_v(Omega)`` [m^2/(rad/m)], ``Omega`` in
+        rad/m. Default: the system's ``irregularity``.
+
+    Returns
+    -------
+    RandomResponse
+
+    Raises
+    ------
+    ModelInputError
+        For a bad speed, frequency grid or coupling.
+    """
+    v = check_speed(speed, speed_kmh)
+    f = check_frequencies(default_frequencies() if f is None else f, system)
+    if coupling not in ("coupled", "independent"):
+        raise ModelInputError("coupling", coupling, "must be 'coupled' or 'independent'")
+    spec = spectrum if spectrum is not None else spectrum_from_params(system.irregularity)
+    S_r = temporal_psd(spec, f, v)
+    if not (np.all(np.isfinite(S_r)) and np.all(S_r >= 0)):
+        raise ModelInputError("spectrum", "S(Omega)", "must return finite values >= 0 on the frequency grid")
+    omega = 2 * np.pi * f
+    veh = vehicle_model(system.vehicle)
+    track = PeriodicTrack(system.track, omega)
+    tr = track.response(wheel_positions(system), coupling=coupling)
+    nw = len(veh.wheel_dofs)
+    C_c = tr.R + np.eye(nw)[:, :, None] / system.kh
+    x = np.asarray(veh.wheel_x)
+    r = np.exp(-1j * omega[None, :] * x[:, None] / v)  # (nw, nf)
+    q, fc = pem_solve(veh.dynamic_stiffness(omega), veh.wheel_dofs, C_c, r[:, None, :])
+    q, fc = q[:, 0], fc[:, 0]
+    rail = -np.einsum("jkf,kf->jf", tr.R, fc)
+    w_seat = -np.einsum("jkf,kf->jf", tr.R_sleeper_node, fc)
+    H = np.concatenate([q, rail, tr.t_sleeper * w_seat, tr.t_ballast * w_seat, r, fc], axis=0)
+    return RandomResponse(f=f, speed=v, coupling=coupling, system=system, S_r=S_r, H=H,
+                          track_offsets=tr.bay_offsets)
