@@ -23,7 +23,12 @@ def eye(n: int, nf: int, dtype=complex) -> np.ndarray:
 
 def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Matrix product of stacks: ``(n, k, nf) @ (k, m, nf) -> (n, m, nf)``."""
-    return np.einsum("ikf,kjf->ijf", A, B, optimize=False) if A.shape[1] > 4 else (A[:, :, None, :] * B[None, :, :, :]).sum(axis=1)
+    # a short loop over the inner dimension beats einsum and a broadcast-sum
+    # for the 2- to 6-wide blocks used here
+    out = A[:, 0, None, :] * B[None, 0, :, :]
+    for k in range(1, A.shape[1]):
+        out += A[:, k, None, :] * B[None, k, :, :]
+    return out
 
 
 def T(A: np.ndarray) -> np.ndarray:

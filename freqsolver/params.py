@@ -101,7 +101,11 @@ def data_path(name: str = "") -> Path:
     name : str
         File name inside the data folder; empty for the folder itself.
     """
-    base = Path(str(resources.files("freqsolver.data")))
+    try:
+        base = Path(str(resources.files("freqsolver.data")))
+    except ModuleNotFoundError:
+        # imported from a source checkout (not installed): data/ is beside the package
+        base = Path(__file__).resolve().parent.parent / "data"
     return base / name if name else base
 
 

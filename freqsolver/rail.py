@@ -25,7 +25,7 @@ __all__ = [
 ]
 
 
-def _krylov(x: np.ndarray, nterms: int = 30):
+def _krylov(x: np.ndarray, tol: float = 1e-17):
     """Krylov functions S, T, U, V of real x >= 0 by their all-positive series.
 
     S = (cosh+cos)/2, T = (sinh+sin)/2, U = (cosh-cos)/2, V = (sinh-sin)/2.
@@ -38,10 +38,14 @@ def _krylov(x: np.ndarray, nterms: int = 30):
     for start in range(4):
         term = x**start / math.factorial(start)
         acc = term.copy()
-        for k in range(1, nterms):
+        k = 0
+        while True:  # all terms positive: stop when the next adds below tol
+            k += 1
             n0 = 4 * k + start
             term = term * x4 / ((n0 - 3) * (n0 - 2) * (n0 - 1) * n0)
             acc = acc + term
+            if np.all(term <= tol * acc):
+                break
         out.append(acc)
     return out  # S, T, U, V
 
@@ -83,27 +87,21 @@ def span_stiffness_exact(EI: float, m: float, L: float, omega) -> np.ndarray:
     nf = omega.size
     K = np.zeros((4, 4, nf))
     err = np.seterr(divide="ignore", invalid="ignore")
-    for col in range(4):
-        d = np.zeros((4, nf))
-        d[col] = 1.0
-        # a0 = w1, b0 = th1/beta -> in x-units: th1 * L / x; handle x -> 0 by
-        # carrying the factor 1/x through the expressions below.
-        w1, t1, w2, t2 = d
-        # Use scaled unknowns c0 x^?: multiply the whole solve by x (exact algebra):
-        #   A = (w1 x, t1 L), Y = (w2 x, t2 L)  are x * (a0, b0), x * (aL, bL)
-        a0x, b0x = w1 * x, t1 * L
-        aLx, bLx = w2 * x, t2 * L
-        r0 = aLx - (S * a0x + Tk * b0x)
-        r1 = bLx - (V * a0x + S * b0x)
-        c0x = (U * r0 - V * r1) / det
-        e0x = (-Tk * r0 + U * r1) / det
-        cLx = U * a0x + V * b0x + S * c0x + Tk * e0x
-        eLx = Tk * a0x + U * b0x + V * c0x + S * e0x
-        # forces: P = EI b^3 e = EI x^3/L^3 * (e0x / x) = EI x^2 e0x / L^3
-        K[0, col] = EI * x**2 * e0x / L**3
-        K[1, col] = -EI * x * c0x / L**2
-        K[2, col] = -EI * x**2 * eLx / L**3
-        K[3, col] = EI * x * cLx / L**2
+    # all four unit end displacements at once: d[:, col] = e_col; unknowns are
+    # scaled by x = beta L so that a0 = w1 x, b0 = th1 L (exact algebra)
+    I4 = np.eye(4)[:, :, None]
+    a0x, b0x, aLx, bLx = I4[0] * x, I4[1] * L, I4[2] * x, I4[3] * L
+    r0 = aLx - (S * a0x + Tk * b0x)
+    r1 = bLx - (V * a0x + S * b0x)
+    c0x = (U * r0 - V * r1) / det
+    e0x = (-Tk * r0 + U * r1) / det
+    cLx = U * a0x + V * b0x + S * c0x + Tk * e0x
+    eLx = Tk * a0x + U * b0x + V * c0x + S * e0x
+    # P = EI beta^3 e = EI x^2 e0x / L^3, M = -EI beta^2 c = -EI x c0x / L^2, ...
+    K[0] = EI * x**2 * e0x / L**3
+    K[1] = -EI * x * c0x / L**2
+    K[2] = -EI * x**2 * eLx / L**3
+    K[3] = EI * x * cLx / L**2
     np.seterr(**err)
     # at x -> 0 the ratios above are 0/0 only through x^k/det ~ x^k/x^4; fix
     # the exactly-static frequencies with the static Hermite matrix.

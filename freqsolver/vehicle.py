@@ -60,7 +60,10 @@ class VehicleModel:
     def dynamic_stiffness(self, omega) -> np.ndarray:
         """``K + i omega C - omega^2 M``, shape (n, n, nf), for ``omega`` [rad/s] of shape (nf,)."""
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
-        return self.K[:, :, None] + 1j * omega * self.C[:, :, None] - omega**2 * self.M[:, :, None]
+        D = np.empty(self.K.shape + omega.shape, dtype=complex)
+        D.real = self.K[:, :, None] - omega**2 * self.M[:, :, None]
+        D.imag = omega * self.C[:, :, None]
+        return D
 
     def static_wheel_loads(self, g: float) -> np.ndarray:
         """Static contact forces [N] that hold the vehicle's weight, shape (nw,).
