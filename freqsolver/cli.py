@@ -1,0 +1,287 @@
+"""The ``freqsolver`` command line: ``psd``, ``study`` and ``channels``.
+
+Run ``freqsolver --help`` or ``freqsolver <command> --help``. Bad input
+(unknown or out-of-range parameters, bad speed or frequency grid, missing
+files) prints ``freqsolver: error: <message>`` to stderr and exits with
+code 2; a failed write exits with code 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+from pathlib import Path
+
+from . import __version__
+from .channels import ALL_CHANNELS, parse, psd_unit, unit
+from .errors import ModelInputError
+from .params import load_system
+from .solver import check_frequencies, default_frequencies, solve
+
+__all__ = ["main", "build_parser", "parse_sets", "KEY_CHANNELS"]
+
+PROG = "freqsolver"
+
+#: Channels summarised on stdout (RMS over the solved band).
+KEY_CHANNELS = (
+    "carbody.bounce.acc", "carbody.pitch.acc", "bogie1.bounce.acc", "wheelset1.bounce.acc",
+    "contact1.force", "rail1.acc", "sleeper1.acc", "ballast1.acc",
+)
+#: Channels of the per-case RMS table of ``freqsolver study`` (the paper's four indicators).
+STUDY_CHANNELS = ("carbody.bounce.acc", "bogie1.bounce.acc", "contact1.force", "rail1.acc")
+
+# Where a ModelInputError field comes from on the command line, for the message.
+_OPTION_OF = {"speed_kmh": "--speed-kmh", "fmin": "--fmin", "fmax": "--fmax", "n": "--n",
+              "coupling": "--coupling", "channel": "--channels"}
+
+_DESCRIPTION = """\
+Frequency-domain random vertical vibration of a 10-DOF railway vehicle on an
+infinite periodic ballasted track (pseudo-excitation method of Xu et al. 2016).
+
+Units: SI throughout except the speed, given in km/h. All PSDs are one-sided,
+per Hz (variance = integral over f), in the square of the channel's unit per Hz:
+(m/s^2)^2/Hz for translational accelerations, (rad/s^2)^2/Hz for pitch,
+N^2/Hz for wheel-rail forces. Run 'freqsolver channels' for the list.
+"""
+
+_EXAMPLES = """\
+examples:
+  freqsolver psd --out psd.csv --plot psd.png
+  freqsolver psd --speed-kmh 300 --set track.fastener.k=1.2e8 --channels carbody.bounce.acc,contact1.force --out stiff.csv
+  freqsolver study --n 500 --out studies/
+  freqsolver channels
+"""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Keep the description's line breaks (defaults are written into each help text)."""
+
+
+def _add_model_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("model")
+    g.add_argument("--system", metavar="FILE", type=Path, default=None,
+                   help="system TOML file (tables vehicle, track, contact, irregularity, layout; "
+                        "'include' allowed); default: the packaged baseline, the paper's vehicle "
+                        "on the Zhai et al. (2004) track with the German low-interference spectrum")
+    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="sets",
+                   help="override one parameter by dotted key in SI units, e.g. track.fastener.k=1.2e8 "
+                        "[N/m]; repeatable; applied after --system")
+    g.add_argument("--coupling", choices=("coupled", "independent"), default="coupled",
+                   help="'coupled': all four wheels on one infinite track; "
+                        "'independent': each wheel on its own track (paper Eq. 8); default %(default)s")
+    g = p.add_argument_group("frequency grid (log-spaced)")
+    g.add_argument("--fmin", type=float, default=0.2, metavar="HZ", help="lowest frequency [Hz], > 0; default %(default)s")
+    g.add_argument("--fmax", type=float, default=100.0, metavar="HZ",
+                   help="highest frequency [Hz]; at most 0.95 x the rail's pinned-pinned frequency "
+                        "(about 1.37 kHz for the baseline track); default %(default)s")
+    g.add_argument("--n", type=int, default=2000, metavar="N", help="number of frequencies, >= 2; default %(default)s")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``freqsolver`` command (for docs and tests)."""
+    parser = argparse.ArgumentParser(prog=PROG, description=_DESCRIPTION, epilog=_EXAMPLES,
+                                     formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser(
+        "psd", formatter_class=_Formatter,
+        help="PSDs of the response at one speed -> CSV (and a Fig.-4-like PNG)",
+        description=_DESCRIPTION + textwrap.dedent("""
+            Solves one speed and writes the PSD of every channel (or those of
+            --channels) as CSV: '#' comment lines (tool, speed, coupling, the unit
+            of every column, the resolved parameters as TOML), a header row
+            'f_hz,<channel>,...' and one row per frequency. Prints the RMS of key
+            channels over the frequency band.
+            """),
+        epilog="example:\n  freqsolver psd --speed-kmh 250 --set vehicle.primary.c=8e4 --out psd.csv --plot psd.png\n")
+    _add_model_options(p)
+    p.add_argument("--speed-kmh", type=float, default=250.0, metavar="V",
+                   help="vehicle speed [km/h], > 0; default %(default)s (the paper's baseline)")
+    p.add_argument("--channels", metavar="A,B,...", default=None,
+                   help="comma-separated channels to write (default: all 82; see 'freqsolver channels')")
+    p.add_argument("--out", metavar="FILE.csv", type=Path, required=True, help="CSV file to write")
+    p.add_argument("--plot", metavar="FILE.png", type=Path, default=None,
+                   help="also write a PNG laid out like the paper's Fig. 4")
+
+    p = sub.add_parser(
+        "study", formatter_class=_Formatter,
+        help="run the paper's parameter studies (Figs 5-9) -> CSVs, PNGs, RMS table",
+        description=_DESCRIPTION + textwrap.dedent("""
+            Runs every study of the study file (the paper's speed study and
+            Tables 2-5) on the system (after --set), and writes
+              DIR/<study>/<case-label>.csv      one CSV per case (all channels)
+              DIR/fig4_baseline.png             the baseline at the file's baseline speed
+              DIR/fig<N>_<study>.png            one 2x2 figure per study, like paper Fig. N
+            Prints a table of RMS values per case over the frequency band.
+            Case overrides are applied on top of --set.
+            """),
+        epilog="example:\n  freqsolver study --n 1000 --out studies/\n")
+    _add_model_options(p)
+    p.add_argument("--study-file", metavar="FILE", type=Path, default=None,
+                   help="study TOML file; default: the packaged data/study.toml (the paper's studies)")
+    p.add_argument("--out", metavar="DIR", type=Path, required=True, help="output folder (created if missing)")
+
+    sub.add_parser("channels", formatter_class=_Formatter,
+                   help="list the channel names with their units",
+                   description="List every channel name, its signal unit and its PSD unit.")
+    return parser
+
+
+def parse_sets(items) -> dict[str, str]:
+    """Turn ``["a.b=1", ...]`` into ``{"a.b": "1"}`` (values are coerced by :func:`load_system`).
+
+    Raises
+    ------
+    ModelInputError
+        For an item without ``=`` or with an empty key or value.
+    """
+    out: dict[str, str] = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not eq or not key or not value:
+            raise ModelInputError("--set", item, "expected KEY=VALUE with a dotted parameter key, "
+                                  "e.g. track.fastener.k=1.2e8")
+        out[key] = value
+    return out
+
+
+def _grid(args, system):
+    f = default_frequencies(args.fmin, args.fmax, args.n)
+    try:
+        return check_frequencies(f, system)
+    except ModelInputError as exc:
+        if exc.field == "f":  # only the upper-limit check can fail on a valid log grid
+            raise ModelInputError("fmax", args.fmax, exc.allowed) from None
+        raise
+
+
+def _channels(spec: str | None) -> list[str] | None:
+    if spec is None:
+        return None
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    if not names:
+        raise ModelInputError("channel", spec, "give at least one channel name")
+    for n in names:
+        parse(n)
+    return list(dict.fromkeys(names))  # drop repeats, keep order
+
+
+def _fmt_rms(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def _band(f) -> str:
+    return f"{f[0]:g}-{f[-1]:g} Hz"
+
+
+def _cmd_psd(args) -> int:
+    from .io import write_csv
+
+    system = load_system(args.system, parse_sets(args.sets))
+    names = _channels(args.channels)
+    f = _grid(args, system)
+    res = solve(system, speed_kmh=args.speed_kmh, f=f, coupling=args.coupling)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_csv(res, args.out, names)
+    print(f"{PROG} psd: {res.speed_kmh:g} km/h ({res.speed:.4g} m/s), {res.coupling} track, "
+          f"{f.size} frequencies {_band(f)}, system {system.source}")
+    print(f"RMS over {_band(f)}:")
+    for n in KEY_CHANNELS:
+        print(f"  {n:<22s} {_fmt_rms(res.rms(n)):>10s}  {unit(n)}")
+    print(f"wrote {args.out} ({len(names) if names else len(res.channels)} PSD columns, one-sided per Hz)")
+    if args.plot is not None:
+        _save_figure(lambda p: p.baseline_figure(res), args.plot)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _save_figure(make, path: Path) -> None:
+    from . import plotting
+    from .io import write_png
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig = make(plotting)
+    try:
+        write_png(fig, path)
+    finally:
+        plotting.close(fig)
+
+
+def _cmd_study(args) -> int:
+    from .io import write_csv
+    from .study import load_studies, run_study
+
+    system = load_system(args.system, parse_sets(args.sets))
+    studies = load_studies(args.study_file)
+    f = _grid(args, system)
+    first = next(iter(studies.values()))
+    # Solve everything before writing anything, so bad input leaves no partial output.
+    base = solve(system, speed_kmh=first.baseline_speed_kmh, f=f, coupling=args.coupling)
+    runs = {name: run_study(st, system, f=f, coupling=args.coupling) for name, st in studies.items()}
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    written = 0
+    for name, pairs in runs.items():
+        (out / name).mkdir(exist_ok=True)
+        for case, res in pairs:
+            write_csv(res, out / name / f"{case.slug}.csv")
+            written += 1
+    _save_figure(lambda p: p.baseline_figure(base), out / "fig4_baseline.png")
+    for name, pairs in runs.items():
+        st = studies[name]
+        _save_figure(lambda p, st=st, pairs=pairs: p.paper_figure(st, pairs), out / f"fig{st.figure}_{name}.png")
+
+    heads = [f"{n} [{unit(n)}]" for n in STUDY_CHANNELS]
+    print(f"{PROG} study: {args.coupling} track, {f.size} frequencies, RMS over {_band(f)}, system {system.source}")
+    w0 = max(len(n) for n in runs) + 2
+    print(f"{'study':<{w0}}{'case':<10}{'km/h':>7}  " + "  ".join(f"{h:>26s}" for h in heads))
+    for name, pairs in runs.items():
+        for case, res in pairs:
+            vals = "  ".join(f"{_fmt_rms(res.rms(n)):>26s}" for n in STUDY_CHANNELS)
+            print(f"{name:<{w0}}{case.label:<10}{case.speed_kmh:>7g}  {vals}")
+    print(f"wrote {written} CSV files and {len(runs) + 1} figures to {out}")
+    return 0
+
+
+def _cmd_channels(args) -> int:
+    print(f"{'channel':<24s} {'unit':<10s} PSD unit")
+    for n in ALL_CHANNELS:
+        print(f"{n:<24s} {unit(n):<10s} {psd_unit(n)}")
+    return 0
+
+
+_COMMANDS = {"psd": _cmd_psd, "study": _cmd_study, "channels": _cmd_channels}
+
+
+def main(argv=None) -> int:
+    """Run the ``freqsolver`` command.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: 0 success, 1 a file could not be written, 2 bad input
+        (including argparse's own usage errors; ``--help`` returns 0).
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version and usage errors: argparse has printed already
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    try:
+        return _COMMANDS[args.command](args)
+    except ModelInputError as exc:
+        hint = f" (option {_OPTION_OF[exc.field]})" if exc.field in _OPTION_OF else ""
+        print(f"{PROG}: error: {exc}{hint}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{PROG}: error: cannot write output: {exc}", file=sys.stderr)
+        return 1

@@ -1,0 +1,194 @@
+"""File output: PSD tables as CSV with a provenance header, atomic writes.
+
+The only module of :mod:`freqsolver` that writes files. Every write goes to a
+temporary file in the target's folder and is moved into place with
+:func:`os.replace`, so a reader never sees a half-written file and a failed
+run leaves an older file intact.
+
+CSV layout (:func:`write_csv`)::
+
+    # freqsolver 0.1.0: one-sided PSDs of the random response ...
+    # speed_kmh = 250 km/h (69.444444444444443 m/s)
+    # ...
+    # columns [unit]:
+    #   f_hz [Hz]
+    #   carbody.bounce.disp [m^2/Hz]
+    # ...
+    # parameters (resolved system, TOML):
+    # [vehicle]
+    # share = 0.5  # [-]
+    # ...
+    f_hz,carbody.bounce.disp,...
+    0.20000000000000001,1.2345678901234567e-05,...
+"""
+
+from __future__ import annotations
+
+import io as _io
+import os
+import secrets
+from pathlib import Path
+
+import numpy as np
+
+from .channels import parse, psd_unit
+from .errors import ModelInputError
+from .result import RandomResponse
+
+__all__ = ["write_csv", "read_csv", "atomic_write_bytes", "atomic_write_text", "write_png"]
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then ``os.replace``).
+
+    The temporary file is created with mode 0o666 minus the umask, like a
+    plain ``open``, and removed if anything fails. The parent folder must exist.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.part")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """:func:`atomic_write_bytes` of UTF-8 text with ``\\n`` line ends."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_png(fig, path: str | Path, dpi: int = 150) -> Path:
+    """Save a matplotlib figure as PNG atomically (rendered to memory first).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or Path
+    dpi : int
+        Resolution [dots per inch].
+    """
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _header(result: RandomResponse, names: list[str]) -> list[str]:
+    from . import __version__
+
+    f = result.f
+    lines = [
+        f"freqsolver {__version__}: one-sided PSDs of the stationary random response "
+        "(vertical vehicle-track model, Xu et al. 2016 method)",
+        f"speed_kmh = {result.speed_kmh!r} km/h ({result.speed!r} m/s)",
+        f"coupling = {result.coupling}",
+        f"system source = {result.system.source}",
+        f"frequencies: {f.size} points, {f[0]!r} .. {f[-1]!r} Hz",
+        "PSDs are one-sided, per Hz (variance = integral of a column over f_hz), SI units;",
+        "motion channels are per their quantity (.disp/.vel/.acc), contactN.force is the",
+        "dynamic wheel-rail force, compression positive.",
+        "columns [unit]:",
+        "  f_hz [Hz]",
+    ]
+    lines += [f"  {n} [{psd_unit(n)}]" for n in names]
+    lines.append("parameters (resolved system, TOML):")
+    lines += result.system.to_toml().splitlines()
+    return lines
+
+
+def write_csv(result: RandomResponse, path: str | Path, names=None) -> Path:
+    """Write the PSDs of a result as CSV with a provenance header, atomically.
+
+    Parameters
+    ----------
+    result : RandomResponse
+    path : str or Path
+        Output file; its folder must exist.
+    names : sequence of str, optional
+        Channels to write, in order. Default: all of ``result.channels``.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Notes
+    -----
+    Lines starting with ``#`` are comments: tool and version, speed [km/h and
+    m/s], coupling, the unit of every column and the resolved parameters
+    (:meth:`System.to_toml`). Then one header row ``f_hz,<channel>,...`` and
+    one row per frequency, floats as ``%.17g`` (they read back bit for bit).
+
+    Raises
+    ------
+    ModelInputError
+        For an unknown channel name (before anything is written).
+    """
+    names = list(result.channels if names is None else names)
+    for n in names:
+        parse(n)  # raises ModelInputError for a name outside the vocabulary
+    columns, data = result.table(names)
+    buf = _io.StringIO()
+    for line in _header(result, names):
+        buf.write(("# " + line).rstrip() + "\n")
+    buf.write(",".join(columns) + "\n")
+    np.savetxt(buf, data, fmt="%.17g", delimiter=",")
+    return atomic_write_text(path, buf.getvalue())
+
+
+def read_csv(path: str | Path) -> tuple[list[str], np.ndarray, list[str]]:
+    """Read a CSV written by :func:`write_csv`.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    columns : list of str
+        ``["f_hz", <channel>, ...]``.
+    data : ndarray, shape (nf, len(columns))
+    comments : list of str
+        The header comment lines with the leading ``"# "`` removed.
+
+    Raises
+    ------
+    ModelInputError
+        If the file is missing or has no header row / inconsistent rows.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ModelInputError("csv", str(p), "file not found") from None
+    lines = text.splitlines()
+    comments: list[str] = []
+    i = 0
+    while i < len(lines) and lines[i].startswith("#"):
+        comments.append(lines[i][2:] if lines[i].startswith("# ") else lines[i][1:])
+        i += 1
+    if i >= len(lines):
+        raise ModelInputError("csv", str(p), "no header row after the comments")
+    columns = lines[i].split(",")
+    rows = [ln for ln in lines[i + 1:] if ln.strip()]
+    try:
+        data = np.loadtxt(rows, delimiter=",", ndmin=2) if rows else np.empty((0, len(columns)))
+    except ValueError as exc:
+        raise ModelInputError("csv", str(p), f"bad data row ({exc})") from None
+    if data.shape[1] != len(columns):
+        raise ModelInputError("csv", str(p), f"{data.shape[1]} values per row but {len(columns)} columns")
+    return columns, data, comments

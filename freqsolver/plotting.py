@@ -1,0 +1,220 @@
+"""PSD plots laid out like the paper's figures (matplotlib lives here only).
+
+Import this module lazily (inside the function that plots): importing it
+imports matplotlib. On a machine without a display, and unless the user has
+chosen a backend (``MPLBACKEND`` or an earlier ``matplotlib.use``), the
+non-interactive Agg backend is selected so plotting works headless.
+
+Every function returns the matplotlib object it drew on and saves nothing:
+use :func:`freqsolver.io.write_png` (atomic) or ``fig.savefig``.
+
+- :func:`plot_psds`: any channels of any results on one log-log axes.
+- :func:`baseline_figure`: like the paper's Fig. 4 (one result, many channels).
+- :func:`paper_figure`: like the paper's Figs 5-9 (one line per study case).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+from typing import Sequence
+
+import matplotlib
+
+if (sys.platform.startswith("linux") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")
+        and not os.environ.get("MPLBACKEND") and "matplotlib.pyplot" not in sys.modules):
+    matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .channels import psd_unit  # noqa: E402
+
+__all__ = ["plot_psds", "paper_figure", "baseline_figure", "close"]
+
+# Panel specs of the paper's Figs 5-9: (title, channel, log axes?, scale of the y data).
+_STUDY_PANELS = (
+    ("(a) Vertical acceleration of the car body", "carbody.bounce.acc", True),
+    ("(b) Vertical acceleration of the bogie", "bogie1.bounce.acc", True),
+    ("(c) Wheel-rail vertical force", "contact1.force", False),
+    ("(d) Vertical acceleration of the rail", "rail1.acc", False),
+)
+_FORCE_SCALE = 1e6  # force PSD panels are in 10^6 N^2/Hz, as in the paper
+_LOG_DECADES = 9.0  # log panels show this many decades below the highest peak (geometric-filter valleys go deeper)
+
+
+def _tex(unit: str) -> str:
+    """Unit string for a label, exponents as mathtext: ``(m/s^2)^2/Hz`` -> ``(m/s$^2$)$^2$/Hz``."""
+    return re.sub(r"\^(\d+|\([^)]*\))", lambda m: "$^{" + m.group(1).strip("()") + "}$", unit)
+
+
+def _ylabel(names: Sequence[str], scale: float = 1.0) -> str:
+    units = {psd_unit(n) for n in names}
+    if len(units) != 1:
+        return "PSD (mixed units, see legend)"
+    unit = _tex(units.pop())
+    if scale != 1.0:
+        exp = int(round(np.log10(scale)))
+        unit = f"10$^{{{exp}}}$ " + unit
+    return f"PSD [{unit}]"
+
+
+def _result_label(res) -> str:
+    return f"{res.speed_kmh:.4g} km/h"
+
+
+def _style_log(ax, fmin: float, fmax: float, ymax: float) -> None:
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(fmin, fmax)
+    if ymax > 0 and np.isfinite(ymax):
+        ax.set_ylim(ymax * 10.0 ** -_LOG_DECADES, ymax * 3.0)
+    ax.grid(True, which="major", alpha=0.3)
+
+
+def _style_lin(ax, fmax: float, ymax: float) -> None:
+    ax.set_xlim(0.0, fmax)
+    if ymax > 0 and np.isfinite(ymax):
+        ax.set_ylim(0.0, ymax * 1.08)
+    ax.grid(True, alpha=0.3)
+
+
+def plot_psds(results, names: Sequence[str], ax=None, labels: Sequence[str] | None = None):
+    """Plot the PSDs of channels of one or more results on log-log axes.
+
+    Parameters
+    ----------
+    results : sequence of RandomResponse
+    names : sequence of str
+        Channel names (see :mod:`freqsolver.channels`); every channel of every result is drawn.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on; default a new figure with one axes.
+    labels : sequence of str, optional
+        One legend label per result; default its speed, e.g. ``"250 km/h"``.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    results = list(results)
+    names = list(names)
+    if labels is not None and len(labels) != len(results):
+        raise ValueError(f"labels: {len(labels)} given for {len(results)} results")
+    labels = [_result_label(r) for r in results] if labels is None else list(labels)
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
+    mixed = len({psd_unit(n) for n in names}) > 1
+    ymax, fmin, fmax = 0.0, np.inf, 0.0
+    for res, lab in zip(results, labels):
+        for n in names:
+            y = res.psd(n)
+            name_lab = f"{n} [{_tex(psd_unit(n))}]" if mixed else n
+            text = name_lab if len(results) == 1 else (lab if len(names) == 1 else f"{lab}: {name_lab}")
+            ax.plot(res.f, y, lw=1.0, label=text)
+            ymax = max(ymax, float(np.max(y)))
+        fmin, fmax = min(fmin, float(res.f[0])), max(fmax, float(res.f[-1]))
+    _style_log(ax, fmin, fmax, ymax)
+    ax.set_xlabel("Frequency f [Hz]")
+    ax.set_ylabel(_ylabel(names))
+    ax.legend(fontsize="small")
+    return ax
+
+
+def _panel(ax, curves, title: str, names: Sequence[str], log: bool, scale: float = 1.0) -> None:
+    """Draw (label, f, psd) curves on one panel in the paper's style."""
+    ymax, fmin, fmax = 0.0, np.inf, 0.0
+    for lab, f, y in curves:
+        y = np.asarray(y) / scale
+        ax.plot(f, y, lw=0.9, label=lab)
+        lo, hi = (max(1.0, f[0]), f[-1]) if log else (0.0, f[-1])
+        m = (f >= lo) & (f <= hi)
+        ymax = max(ymax, float(np.max(y[m])) if m.any() else float(np.max(y)))
+        fmin, fmax = min(fmin, float(f[0])), max(fmax, float(f[-1]))
+    if log:
+        _style_log(ax, fmin, fmax, ymax)
+    else:
+        _style_lin(ax, fmax, ymax)
+    ax.set_title(title, fontsize="medium")
+    ax.set_xlabel("Frequency f [Hz]")
+    ax.set_ylabel(_ylabel(names, scale))
+    ax.legend(fontsize="x-small", ncols=1)
+
+
+def paper_figure(study, pairs, title: str | None = None):
+    """A 2x2 figure like the paper's Figs 5-9: one line per case of a study.
+
+    Panels: (a) car body vertical acceleration PSD and (b) bogie 1 vertical
+    acceleration PSD on log-log axes over the solved range (the paper's
+    0.2-100 Hz); (c) wheel-rail force at wheel 1 in 10^6 N^2/Hz and (d) rail
+    acceleration under wheel 1 on linear axes, 0-100 Hz.
+
+    Parameters
+    ----------
+    study : Study or str
+        The study (its title and figure number label the figure) or its name.
+    pairs : sequence of (Case or str, RandomResponse)
+        As returned by :func:`freqsolver.study.run_study`; a case's ``label``
+        (or the string itself) is the legend entry.
+    title : str, optional
+        Figure title; default from the study.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if title is None:
+        if hasattr(study, "title"):
+            title = f"{study.title} (cf. paper Fig. {study.figure})"
+        else:
+            title = str(study)
+    pairs = list(pairs)
+    fig, axs = plt.subplots(2, 2, figsize=(11, 8), layout="constrained")
+    for ax, (ptitle, name, log) in zip(axs.flat, _STUDY_PANELS):
+        curves = [(getattr(c, "label", str(c)), r.f, r.psd(name)) for c, r in pairs]
+        _panel(ax, curves, ptitle, [name], log, _FORCE_SCALE if name.startswith("contact") else 1.0)
+    fig.suptitle(title)
+    return fig
+
+
+def baseline_figure(result, title: str | None = None):
+    """A 2x2 figure like the paper's Fig. 4 for one result.
+
+    Panels: (a) vertical acceleration PSDs of wheelset 1, bogie 1 and the car
+    body (log-log); (b) pitch acceleration PSDs of bogie 1 and the car body
+    [(rad/s^2)^2/Hz] (log-log); (c) wheel-rail force at wheel 1 in
+    10^6 N^2/Hz (linear, 0-100 Hz); (d) rail, sleeper and ballast
+    acceleration PSDs under wheel 1 (linear).
+
+    Parameters
+    ----------
+    result : RandomResponse
+    title : str, optional
+        Default: speed and coupling.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    r = result
+    panels = (
+        ("(a) Vertical acceleration of the vehicle", True, 1.0,
+         [("Wheelset", "wheelset1.bounce.acc"), ("Bogie", "bogie1.bounce.acc"), ("Car body", "carbody.bounce.acc")]),
+        ("(b) Pitch acceleration of the vehicle", True, 1.0,
+         [("Bogie", "bogie1.pitch.acc"), ("Car body", "carbody.pitch.acc")]),
+        ("(c) Wheel-rail vertical force", False, _FORCE_SCALE, [("Wheel 1", "contact1.force")]),
+        ("(d) Vertical acceleration of the track", False, 1.0,
+         [("Rail", "rail1.acc"), ("Sleeper", "sleeper1.acc"), ("Ballast", "ballast1.acc")]),
+    )
+    fig, axs = plt.subplots(2, 2, figsize=(11, 8), layout="constrained")
+    for ax, (ptitle, log, scale, chans) in zip(axs.flat, panels):
+        curves = [(lab, r.f, r.psd(n)) for lab, n in chans]
+        _panel(ax, curves, ptitle, [n for _, n in chans], log, scale)
+    fig.suptitle(title or f"Frequency response of the vehicle-track system, {r.speed_kmh:.4g} km/h, "
+                          f"{r.coupling} track (cf. paper Fig. 4)")
+    return fig
+
+
+def close(fig) -> None:
+    """Release a figure made here (pyplot keeps figures alive until closed)."""
+    plt.close(fig)
