@@ -97,7 +97,7 @@ def _header(result: RandomResponse, names: list[str]) -> list[str]:
         f"speed_kmh = {result.speed_kmh!r} km/h ({result.speed!r} m/s)",
         f"coupling = {result.coupling}",
         f"system source = {result.system.source}",
-        f"frequencies: {f.size} points, {f[0]!r} .. {f[-1]!r} Hz",
+        f"frequencies: {f.size} points, {float(f[0])!r} .. {float(f[-1])!r} Hz",
         "PSDs are one-sided, per Hz (variance = integral of a column over f_hz), SI units;",
         "motion channels are per their quantity (.disp/.vel/.acc), contactN.force is the",
         "dynamic wheel-rail force, compression positive.",

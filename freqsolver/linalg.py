@@ -43,10 +43,11 @@ def solve2(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     Cramer's rule is as accurate as pivoted elimination.
     """
     a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
-    det = a * d - b * c
-    x0 = (d * B[0] - b * B[1]) / det
-    x1 = (a * B[1] - c * B[0]) / det
-    return np.stack([x0, x1])
+    idet = 1.0 / (a * d - b * c)
+    out = np.empty(B.shape, dtype=np.result_type(A, B))
+    out[0] = (d * idet) * B[0] - (b * idet) * B[1]
+    out[1] = (a * idet) * B[1] - (c * idet) * B[0]
+    return out
 
 
 def solve_small(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -109,25 +110,20 @@ def block_tridiag_solve(D: list, U: list, rhs: np.ndarray) -> np.ndarray:
     damped track it never vanishes, so no block pivoting is needed.
     """
     N = len(D)
-    C: list = [None] * N
-    d: list = [None] * N
-    piv = D[0]
+    CD: list = [None] * N  # [C_i | d_i]: C_i = piv_i^-1 U_i, d_i = piv_i^-1 b_i
     for i in range(N):
         if i > 0:
-            Lt = T(U[i - 1])
-            piv = D[i] - mm(Lt, C[i - 1])
-            b = rhs[i] - mm(Lt, d[i - 1])
+            prod = mm(T(U[i - 1]), CD[i - 1])  # one product serves pivot and right-hand side
+            piv = D[i] - prod[:, :2]
+            b = rhs[i] - prod[:, 2:]
         else:
-            b = rhs[0]
-        if i < N - 1:
-            sol = solve2(piv, np.concatenate([U[i], b], axis=1))
-            C[i], d[i] = sol[:, :2], sol[:, 2:]
-        else:
-            d[i] = solve2(piv, b)
+            piv, b = D[0], rhs[0]
+        right = U[i] if i < N - 1 else np.zeros_like(piv)
+        CD[i] = solve2(piv, np.concatenate([right, b], axis=1))
     X = np.empty((N,) + rhs.shape[1:], dtype=complex)
-    X[N - 1] = d[N - 1]
+    X[N - 1] = CD[N - 1][:, 2:]
     for i in range(N - 2, -1, -1):
-        X[i] = d[i] - mm(C[i], X[i + 1])
+        X[i] = CD[i][:, 2:] - mm(CD[i][:, :2], X[i + 1])
     return X
 
 

@@ -4,14 +4,16 @@ Per frequency, with the vehicle ``D_v q = B f``, the rail under the wheels
 ``y = -R f`` and the linear contact ``f = kh (y + r - B^T q)`` (compression
 positive), eliminating ``y`` gives the contact compliance
 ``C_c = R + I/kh`` and ``C_c f = r - B^T q``. The track side is therefore
-the contact-track dynamic stiffness ``K_ct = C_c^-1`` at the wheels, and
+the compliance ``C_c`` in series with the wheels. With ``D_v`` split into
+wheel (w) and body (b) coordinates, the wheel rows and the contact law give
 
-    (D_v + B K_ct B^T) q = B K_ct r.
+    (I + C_c D_ww) q_w = r - C_c D_wb q_b,
 
-This coupled matrix is regular at omega -> 0 (the springs to the track hold
-the vehicle's free modes), unlike ``D_v`` alone. It is solved by eliminating
-the wheel coordinates, then the remaining body coordinates, all vectorised
-over frequency (see :mod:`freqsolver.linalg`).
+which is solved for ``q_w`` in terms of ``q_b``; the body rows
+``D_bb q_b + D_bw q_w = 0`` then give ``q_b``, and the wheel rows the contact
+forces. The coupled system is regular at omega -> 0 (the contact springs hold
+the vehicle's free modes), unlike ``D_v`` alone, which is never inverted.
+Everything is vectorised over frequency (see :mod:`freqsolver.linalg`).
 """
 
 from __future__ import annotations
@@ -48,22 +50,23 @@ def pem_solve(D_v: np.ndarray, wheel_dofs, C_c: np.ndarray, r: np.ndarray) -> tu
     w = list(wheel_dofs)
     nw = len(w)
     b = [i for i in range(n) if i not in w]
-    m = r.shape[1]
-    K_ct = solve_small(C_c, eye(nw, nf))
-    Aww = D_v[np.ix_(w, w)] + K_ct
-    rhs_w = mm(K_ct, r)
-    q = np.empty((n, m, nf), dtype=complex)
-    if b:
-        Awb = D_v[np.ix_(w, b)]
-        Abw = D_v[np.ix_(b, w)]
-        Xw = solve_small(Aww, np.concatenate([Awb, rhs_w], axis=1))
-        Abb = D_v[np.ix_(b, b)] - mm(Abw, Xw[:, : len(b)])
-        qb = solve_small(Abb, -mm(Abw, Xw[:, len(b):]))
-        qw = Xw[:, len(b):] - mm(Xw[:, : len(b)], qb)
-        q[b] = qb
-        q[w] = qw
+    nb = len(b)
+    # wheel rows D_ww q_w + D_wb q_b = f with C_c f = r - q_w give
+    # (I + C_c D_ww) q_w = r - C_c D_wb q_b: the contact compliance is used as
+    # it is (no inverse), and I + C_c D_ww is close to I at low frequency.
+    Dww = D_v[np.ix_(w, w)]
+    A = eye(nw, nf) + mm(C_c, Dww)
+    q = np.empty((n, r.shape[1], nf), dtype=complex)
+    if nb:
+        Dwb, Dbw = D_v[np.ix_(w, b)], D_v[np.ix_(b, w)]
+        Xw = solve_small(A, np.concatenate([-mm(C_c, Dwb), r], axis=1))
+        Gw, qw0 = Xw[:, :nb], Xw[:, nb:]  # q_w = Gw q_b + qw0
+        qb = solve_small(D_v[np.ix_(b, b)] + mm(Dbw, Gw), -mm(Dbw, qw0))
+        qw = qw0 + mm(Gw, qb)
+        q[b], q[w] = qb, qw
+        f = mm(Dww, qw) + mm(Dwb, qb)
     else:
-        qw = solve_small(Aww, rhs_w)
+        qw = solve_small(A, r)
         q[w] = qw
-    f = mm(K_ct, r - qw)
+        f = mm(Dww, qw)
     return q, f

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ModelInputError
-from .linalg import T, block_tridiag_solve, eye, matpow2, mm, solve2
+from .linalg import T, block_tridiag_solve, eye, mm, solve2
 from .params import TrackParams
 from .rail import hermite_element, hermite_shape, pinned_pinned_frequency, span_stiffness_exact
 from .support import support_response
@@ -217,6 +217,8 @@ class PeriodicTrack:
         k_sup, self.t_sleeper, self.t_ballast = support_response(track.support, omega)
         self.k_sup = k_sup * self.k_scale
         self._span_cache: dict = {}
+        self._stretch_cache: dict = {}
+        self._squares: dict = {}
         cell = self.span(self.l).copy()
         cell[0, 0] += self.k_sup
         self.K_cell = cell
@@ -232,7 +234,8 @@ class PeriodicTrack:
     # -- element pieces (non-dimensional) ---------------------------------
     def _scale(self, K: np.ndarray) -> np.ndarray:
         D = np.array([self.l, 1.0, self.l, 1.0])
-        return K * (self.l / self.EI) * D[:, None, None] * D[None, :, None]
+        fac = (self.l / self.EI) * np.outer(D, D)
+        return (K * fac.reshape(fac.shape + (1,) * (K.ndim - 2))).astype(complex, copy=False)
 
     def span(self, L: float) -> np.ndarray:
         """Non-dimensional dynamic stiffness of a rail span of length ``L`` [m], shape (4, 4, nf).
@@ -240,19 +243,27 @@ class PeriodicTrack:
         Exact Euler-Bernoulli for ``rail_model = "exact"``; for ``"fe"`` the
         span is made of Hermite elements of the bay's element length.
         """
-        key = round(L / self.l, 12)
-        if key not in self._span_cache:
-            r = self.track.rail
-            if self.track.rail_model == "fe":
-                ne = self.track.fe_elements
-                from .rail import span_stiffness_fe
+        self.prepare_spans([L])
+        return self._span_cache[round(L / self.l, 12)]
 
-                n_el = max(1, round(L / (self.l / ne)))
-                K = span_stiffness_fe(r.EI, r.m, L, n_el, self.omega)
-            else:
-                K = span_stiffness_exact(r.EI, r.m, L, self.omega)
-            self._span_cache[key] = self._scale(K)
-        return self._span_cache[key]
+    def prepare_spans(self, lengths) -> None:
+        """Compute the spans of several lengths [m] in one vectorised pass (cached)."""
+        keys = {round(L / self.l, 12): L for L in lengths}
+        todo = [k for k in keys if k not in self._span_cache]
+        if not todo:
+            return
+        r = self.track.rail
+        if self.track.rail_model == "fe":
+            from .rail import span_stiffness_fe
+
+            ne = self.track.fe_elements
+            for k in todo:
+                n_el = max(1, round(keys[k] / (self.l / ne)))
+                self._span_cache[k] = self._scale(span_stiffness_fe(r.EI, r.m, keys[k], n_el, self.omega))
+            return
+        K = self._scale(span_stiffness_exact(r.EI, r.m, np.array([keys[k] for k in todo]), self.omega))
+        for i, k in enumerate(todo):
+            self._span_cache[k] = K[:, :, i]
 
     def element(self) -> np.ndarray:
         """Non-dimensional dynamic stiffness of one Hermite element of the bay, shape (4, 4, nf)."""
@@ -271,8 +282,10 @@ class PeriodicTrack:
         ``v_k = [I; -K_right] A_right^k a + [I; K_left] A_left^(k-n) b``,
         and both powers have spectral radius below one.
         """
-        E = matpow2(self.A_right, n)
-        F = matpow2(self.A_left_inv, n)
+        if n in self._stretch_cache:
+            return self._stretch_cache[n]
+        E = self._power(self.A_right, "right", n)
+        F = self._power(self.A_left_inv, "left", n)
         I2 = eye(2, self.nf)
         W = solve2(I2 - mm(E, F), I2)
         FW, WE = mm(F, W), mm(W, E)
@@ -281,7 +294,23 @@ class PeriodicTrack:
         T12 = -mm(KR + KL, FW)
         T21 = -(mm(KR, mm(E, I2 + mm(FW, E))) + mm(KL, WE))
         T22 = mm(KR, mm(E, FW)) + mm(KL, W)
-        return np.concatenate([np.concatenate([T11, T12], axis=1), np.concatenate([T21, T22], axis=1)], axis=0)
+        out = np.concatenate([np.concatenate([T11, T12], axis=1), np.concatenate([T21, T22], axis=1)], axis=0)
+        self._stretch_cache[n] = out
+        return out
+
+    def _power(self, A: np.ndarray, key: str, n: int) -> np.ndarray:
+        """``A**n`` by repeated squaring, sharing the squares between calls."""
+        sq = self._squares.setdefault(key, [A])
+        result = None
+        k = 0
+        while n:
+            if k == len(sq):
+                sq.append(mm(sq[-1], sq[-1]))
+            if n & 1:
+                result = sq[k] if result is None else mm(result, sq[k])
+            n >>= 1
+            k += 1
+        return result if result is not None else eye(2, self.nf)
 
     def point_receptance_sleeper(self) -> np.ndarray:
         """Rail receptance [m/N] at a sleeper of the unloaded infinite track, shape (nf,)."""
@@ -313,6 +342,15 @@ class PeriodicTrack:
         R = np.zeros((nw, nw, self.nf), dtype=complex)
         Rs = np.zeros((nw, nw, self.nf), dtype=complex)
         groups = [list(range(nw))] if coupling == "coupled" else [[j] for j in range(nw)]
+        if self.track.rail_model == "exact":  # every sub-span length in one vectorised pass
+            lengths = [self.l]
+            for b in set(bay.tolist()):
+                _, links, _ = self._bay_nodes([float(x) for x in xi[bay == b]])
+                lengths += [lk * self.l for lk in links]
+            if coupling == "independent":
+                for x in xi:
+                    lengths += [lk * self.l for lk in self._bay_nodes([float(x)])[1]]
+            self.prepare_spans(lengths)
         for g in groups:
             r, rs = self._solve_chain(bay[g], xi[g])
             R[np.ix_(g, g)] = r

@@ -127,9 +127,7 @@ def _panel(ax, curves, title: str, names: Sequence[str], log: bool, scale: float
     for lab, f, y in curves:
         y = np.asarray(y) / scale
         ax.plot(f, y, lw=0.9, label=lab)
-        lo, hi = (max(1.0, f[0]), f[-1]) if log else (0.0, f[-1])
-        m = (f >= lo) & (f <= hi)
-        ymax = max(ymax, float(np.max(y[m])) if m.any() else float(np.max(y)))
+        ymax = max(ymax, float(np.max(y)))
         fmin, fmax = min(fmin, float(f[0])), max(fmax, float(f[-1]))
     if log:
         _style_log(ax, fmin, fmax, ymax)

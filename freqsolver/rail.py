@@ -50,7 +50,7 @@ def _krylov(x: np.ndarray, tol: float = 1e-17):
     return out  # S, T, U, V
 
 
-def span_stiffness_exact(EI: float, m: float, L: float, omega) -> np.ndarray:
+def span_stiffness_exact(EI: float, m: float, L, omega) -> np.ndarray:
     """Exact dynamic stiffness of an undamped Euler-Bernoulli span.
 
     Parameters
@@ -59,19 +59,21 @@ def span_stiffness_exact(EI: float, m: float, L: float, omega) -> np.ndarray:
         Bending stiffness [N m^2].
     m : float
         Mass per length [kg/m].
-    L : float
-        Span length [m], > 0.
+    L : float or array_like, shape (nL,)
+        Span length(s) [m], > 0. Several lengths are computed in one pass.
     omega : array_like, shape (nf,)
         Angular frequencies [rad/s], >= 0, with ``beta L = (omega^2 m/EI)^(1/4) L <= 8``.
 
     Returns
     -------
-    ndarray, shape (4, 4, nf), complex
+    ndarray, shape (4, 4, nf) for scalar L, (4, 4, nL, nf) for an array; real
         Stiffness relating ``(w1, th1, w2, th2)`` to ``(P1, M1, P2, M2)``.
     """
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    scalar = np.ndim(L) == 0
+    L = np.atleast_1d(np.asarray(L, dtype=float))[:, None]  # (nL, 1)
     beta = (omega**2 * m / EI) ** 0.25
-    x = beta * L
+    x = beta[None, :] * L  # (nL, nf)
     if np.any(x > 8.0):
         raise ValueError("span_stiffness_exact: beta*L > 8 is outside the series' accuracy")
     S, Tk, U, V = _krylov(x)
@@ -84,12 +86,11 @@ def span_stiffness_exact(EI: float, m: float, L: float, omega) -> np.ndarray:
     # Phi12^-1 = [[U, -V], [-T, U]] / det ; Phi11 = [[S, T], [V, S]]
     # With a = (w1, L th1 / x) and y = (w2, L th2 / x):
     # (c0, e0) = Phi12^-1 (y - Phi11 a); (cL, eL) = Phi21 a + Phi22 (c0, e0)
-    nf = omega.size
-    K = np.zeros((4, 4, nf))
+    K = np.zeros((4, 4) + x.shape)
     err = np.seterr(divide="ignore", invalid="ignore")
     # all four unit end displacements at once: d[:, col] = e_col; unknowns are
     # scaled by x = beta L so that a0 = w1 x, b0 = th1 L (exact algebra)
-    I4 = np.eye(4)[:, :, None]
+    I4 = np.eye(4)[:, :, None, None]
     a0x, b0x, aLx, bLx = I4[0] * x, I4[1] * L, I4[2] * x, I4[3] * L
     r0 = aLx - (S * a0x + Tk * b0x)
     r1 = bLx - (V * a0x + S * b0x)
@@ -107,9 +108,12 @@ def span_stiffness_exact(EI: float, m: float, L: float, omega) -> np.ndarray:
     # the exactly-static frequencies with the static Hermite matrix.
     small = x < 1e-3
     if np.any(small):
-        Ks, Ms = hermite_element(EI, m, L)
-        K[:, :, small] = Ks[:, :, None] - (omega[small] ** 2)[None, None, :] * Ms[:, :, None]
-    return K.astype(complex)
+        for i in range(L.shape[0]):
+            sm = small[i]
+            if np.any(sm):
+                Ks, Ms = hermite_element(EI, m, float(L[i, 0]))
+                K[:, :, i, sm] = Ks[:, :, None] - (omega[sm] ** 2)[None, None, :] * Ms[:, :, None]
+    return K[:, :, 0] if scalar else K
 
 
 def hermite_element(EI: float, m: float, L: float) -> tuple[np.ndarray, np.ndarray]:

@@ -14,7 +14,43 @@ from .result import RandomResponse
 from .spectra import spectrum_from_params, temporal_psd
 from .vehicle import vehicle_model
 
-__all__ = ["solve", "default_frequencies", "check_speed", "check_frequencies", "wheel_positions"]
+__all__ = ["solve", "TrackCache", "default_frequencies", "check_speed", "check_frequencies", "wheel_positions"]
+
+
+class TrackCache:
+    """Memo of track responses shared by several solves (e.g. a parameter study).
+
+    The track response depends only on the track parameters, the frequency
+    grid, the wheel positions and the coupling mode, not on the speed or the
+    vehicle; a study that varies those reuses it. Pass one instance to
+    :func:`solve` explicitly: ``solve`` never caches on its own, so timing a
+    single solve always measures the whole computation.
+    """
+
+    def __init__(self):
+        self._store: dict = {}
+        self.hits = 0
+        self.misses = 0
+
+    def response(self, track, omega, X, coupling):
+        """The :class:`~freqsolver.periodic.TrackResponse` for these inputs (computed once).
+
+        Parameters
+        ----------
+        track : TrackParams
+        omega : ndarray, shape (nf,)
+            [rad/s].
+        X : ndarray, shape (nw,)
+            Wheel positions along the track [m].
+        coupling : str
+        """
+        key = (track, omega.tobytes(), np.asarray(X, float).tobytes(), coupling)
+        if key in self._store:
+            self.hits += 1
+        else:
+            self.misses += 1
+            self._store[key] = PeriodicTrack(track, omega).response(X, coupling=coupling)
+        return self._store[key]
 
 
 def default_frequencies(fmin: float = 0.2, fmax: float = 100.0, n: int = 2000) -> np.ndarray:
@@ -60,7 +96,7 @@ def wheel_positions(system: System) -> np.ndarray:
 
 
 def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: float | None = None,
-          coupling: str = "coupled", spectrum=None) -> RandomResponse:
+          coupling: str = "coupled", spectrum=None, track_cache: "TrackCache | None" = None) -> RandomResponse:
     """Random response of the vehicle on the infinite periodic track (pseudo-excitation method).
 
     Parameters
@@ -79,6 +115,8 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
     spectrum : callable, optional
         Spatial irregularity PSD ``S_v(Omega)`` [m^2/(rad/m)], ``Omega`` in
         rad/m. Default: the system's ``irregularity``.
+    track_cache : TrackCache, optional
+        Reuse track responses across solves that share the track and grid.
 
     Returns
     -------
@@ -99,8 +137,11 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
         raise ModelInputError("spectrum", "S(Omega)", "must return finite values >= 0 on the frequency grid")
     omega = 2 * np.pi * f
     veh = vehicle_model(system.vehicle)
-    track = PeriodicTrack(system.track, omega)
-    tr = track.response(wheel_positions(system), coupling=coupling)
+    X = wheel_positions(system)
+    if track_cache is not None:
+        tr = track_cache.response(system.track, omega, X, coupling)
+    else:
+        tr = PeriodicTrack(system.track, omega).response(X, coupling=coupling)
     nw = len(veh.wheel_dofs)
     C_c = tr.R + np.eye(nw)[:, :, None] / system.kh
     x = np.asarray(veh.wheel_x)

@@ -60,9 +60,11 @@ class VehicleModel:
     def dynamic_stiffness(self, omega) -> np.ndarray:
         """``K + i omega C - omega^2 M``, shape (n, n, nf), for ``omega`` [rad/s] of shape (nf,)."""
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
-        D = np.empty(self.K.shape + omega.shape, dtype=complex)
-        D.real = self.K[:, :, None] - omega**2 * self.M[:, :, None]
-        D.imag = omega * self.C[:, :, None]
+        D = np.zeros(self.K.shape + omega.shape, dtype=complex)
+        w2 = omega**2
+        for i, j in zip(*np.nonzero((self.K != 0) | (self.C != 0) | (self.M != 0))):  # skip structural zeros
+            D[i, j].real = self.K[i, j] - w2 * self.M[i, j]
+            D[i, j].imag = omega * self.C[i, j]
         return D
 
     def static_wheel_loads(self, g: float) -> np.ndarray:
