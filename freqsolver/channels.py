@@ -45,6 +45,17 @@ def parse(name: str) -> tuple[str, str]:
     ``"rail1.acc" -> ("rail1", "acc")``; ``"contact2.force" -> ("contact2.force", "force")``;
     a bare motion base means displacement: ``"carbody.bounce" -> ("carbody.bounce", "disp")``.
 
+    Parameters
+    ----------
+    name : str
+        Channel name, e.g. ``"rail1.acc"``.
+
+    Returns
+    -------
+    base : str
+        Motion base or force channel name.
+    quantity : {"disp", "vel", "acc", "force"}
+
     Raises
     ------
     ModelInputError
@@ -61,12 +72,32 @@ def parse(name: str) -> tuple[str, str]:
 
 
 def quantity_order(quantity: str) -> int:
-    """Time-derivative order of a quantity: disp 0, vel 1, acc 2, force 0."""
+    """Time-derivative order of a quantity: disp 0, vel 1, acc 2, force 0.
+
+    Parameters
+    ----------
+    quantity : str
+        ``"disp"``, ``"vel"``, ``"acc"`` or ``"force"`` (any other string gives 0).
+
+    Returns
+    -------
+    int
+    """
     return _ORDER.get(quantity, 0)
 
 
 def unit(name: str) -> str:
-    """SI unit of a channel's signal, e.g. ``"m/s^2"``, ``"rad"``, ``"N"``."""
+    """SI unit of a channel's signal, e.g. ``"m/s^2"``, ``"rad"``, ``"N"``.
+
+    Parameters
+    ----------
+    name : str
+        Channel name (see :func:`parse`).
+
+    Returns
+    -------
+    str
+    """
     base, q = parse(name)
     if q == "force":
         return "N"
@@ -75,14 +106,35 @@ def unit(name: str) -> str:
 
 
 def psd_unit(name: str) -> str:
-    """Unit of a channel's one-sided PSD, e.g. ``"(m/s^2)^2/Hz"``."""
+    """Unit of a channel's one-sided PSD, e.g. ``"(m/s^2)^2/Hz"``.
+
+    Parameters
+    ----------
+    name : str
+        Channel name (see :func:`parse`).
+
+    Returns
+    -------
+    str
+    """
     u = unit(name)
     return f"{u}^2/Hz" if "/" not in u else f"({u})^2/Hz"
 
 
 def group(name: str) -> str:
-    """Signal group of a channel (``carbody``, ``bogie1``, ``wheelset``, ``contact``,
-    ``rail``, ``sleeper``, ``ballast``, ``irregularity``), for plots and logs."""
+    """Signal group of a channel, for plots and logs.
+
+    Parameters
+    ----------
+    name : str
+        Channel name (see :func:`parse`).
+
+    Returns
+    -------
+    str
+        ``carbody``, ``bogie1``, ``bogie2``, ``wheelset``, ``rail``,
+        ``sleeper``, ``ballast``, ``irregularity`` or ``contact``.
+    """
     base, _ = parse(name)
     head = base.split(".")[0]
     return head.rstrip("0123456789") if not head.startswith("bogie") else head

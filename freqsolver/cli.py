@@ -132,6 +132,15 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_sets(items) -> dict[str, str]:
     """Turn ``["a.b=1", ...]`` into ``{"a.b": "1"}`` (values are coerced by :func:`load_system`).
 
+    Parameters
+    ----------
+    items : iterable of str
+        The ``--set`` arguments, each ``KEY=VALUE``; a repeated key keeps the last value.
+
+    Returns
+    -------
+    dict of str to str
+
     Raises
     ------
     ModelInputError
@@ -146,6 +155,17 @@ def parse_sets(items) -> dict[str, str]:
                                   "e.g. track.fastener.k=1.2e8")
         out[key] = value
     return out
+
+
+def _load_system(args):
+    """The system of --system with the --set overrides applied."""
+    sets = parse_sets(args.sets)
+    fname = sets.get("irregularity.file")
+    # A file named on the command line is relative to the working directory (the core resolves
+    # relative names against the system file's folder, then the packaged data).
+    if fname and not Path(fname).is_absolute() and Path(fname).exists():
+        sets["irregularity.file"] = str(Path(fname).resolve())
+    return load_system(args.system, sets)
 
 
 def _grid(args, system):
@@ -180,7 +200,7 @@ def _band(f) -> str:
 def _cmd_psd(args) -> int:
     from .io import write_csv
 
-    system = load_system(args.system, parse_sets(args.sets))
+    system = _load_system(args)
     names = _channels(args.channels)
     f = _grid(args, system)
     res = solve(system, speed_kmh=args.speed_kmh, f=f, coupling=args.coupling)
@@ -214,7 +234,7 @@ def _cmd_study(args) -> int:
     from .io import write_csv
     from .study import load_studies, run_study
 
-    system = load_system(args.system, parse_sets(args.sets))
+    system = _load_system(args)
     studies = load_studies(args.study_file)
     f = _grid(args, system)
     first = next(iter(studies.values()))

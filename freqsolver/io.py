@@ -42,7 +42,14 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder, then ``os.replace``).
 
     The temporary file is created with mode 0o666 minus the umask, like a
-    plain ``open``, and removed if anything fails. The parent folder must exist.
+    plain ``open``, and removed if anything fails.
+
+    Parameters
+    ----------
+    path : str or Path
+        Target file; its folder must exist.
+    data : bytes
+        The complete file content.
 
     Returns
     -------
@@ -68,7 +75,15 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
-    """:func:`atomic_write_bytes` of UTF-8 text with ``\\n`` line ends."""
+    """:func:`atomic_write_bytes` of UTF-8 text.
+
+    Parameters
+    ----------
+    path : str or Path
+        Target file; its folder must exist.
+    text : str
+        The complete file content (written as is, no newline translation).
+    """
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 

@@ -15,14 +15,38 @@ __all__ = ["mm", "T", "solve2", "solve_small", "block_tridiag_solve", "matpow2",
 
 
 def eye(n: int, nf: int, dtype=complex) -> np.ndarray:
-    """Identity stack, shape ``(n, n, nf)``."""
+    """Identity stack, shape ``(n, n, nf)``.
+
+    Parameters
+    ----------
+    n : int
+        Matrix size.
+    nf : int
+        Number of frequencies (stack length).
+    dtype : data-type
+        Element type; default complex.
+
+    Returns
+    -------
+    ndarray, shape (n, n, nf)
+    """
     out = np.zeros((n, n, nf), dtype=dtype)
     out[np.arange(n), np.arange(n), :] = 1.0
     return out
 
 
 def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Matrix product of stacks: ``(n, k, nf) @ (k, m, nf) -> (n, m, nf)``."""
+    """Matrix product of stacks: ``(n, k, nf) @ (k, m, nf) -> (n, m, nf)``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, k, nf)
+    B : ndarray, shape (k, m, nf)
+
+    Returns
+    -------
+    ndarray, shape (n, m, nf)
+    """
     # a short loop over the inner dimension beats einsum and a broadcast-sum
     # for the 2- to 6-wide blocks used here
     out = A[:, 0, None, :] * B[None, 0, :, :]
@@ -32,15 +56,34 @@ def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 def T(A: np.ndarray) -> np.ndarray:
-    """Plain (non-conjugate) transpose of a stack: ``(n, m, nf) -> (m, n, nf)``."""
+    """Plain (non-conjugate) transpose of a stack: ``(n, m, nf) -> (m, n, nf)``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, m, nf)
+
+    Returns
+    -------
+    ndarray, shape (m, n, nf)
+        A view of ``A``.
+    """
     return A.transpose(1, 0, 2)
 
 
 def solve2(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Solve 2 x 2 systems by Cramer's rule: ``A (2, 2, nf)``, ``B (2, m, nf)``.
+    """Solve 2 x 2 systems ``A X = B`` by Cramer's rule.
 
     Used only on well-scaled blocks (the track is non-dimensionalised), where
     Cramer's rule is as accurate as pivoted elimination.
+
+    Parameters
+    ----------
+    A : ndarray, shape (2, 2, nf)
+    B : ndarray, shape (2, m, nf)
+
+    Returns
+    -------
+    X : ndarray, shape (2, m, nf)
     """
     a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
     idet = 1.0 / (a * d - b * c)
@@ -128,7 +171,18 @@ def block_tridiag_solve(D: list, U: list, rhs: np.ndarray) -> np.ndarray:
 
 
 def matpow2(A: np.ndarray, n: int) -> np.ndarray:
-    """``A**n`` for a stack of matrices, by repeated squaring. ``A (k, k, nf)``, ``n >= 0``."""
+    """``A**n`` for a stack of matrices, by repeated squaring.
+
+    Parameters
+    ----------
+    A : ndarray, shape (k, k, nf)
+    n : int
+        Power, >= 0 (``n = 0`` gives the identity).
+
+    Returns
+    -------
+    ndarray, shape (k, k, nf), complex
+    """
     result = eye(A.shape[0], A.shape[2])
     base = A
     while n:

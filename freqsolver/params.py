@@ -117,11 +117,34 @@ def data_path(name: str = "") -> Path:
 class VehicleParams:
     """Whole-car vehicle parameters (paper Table 1) and the modelled share.
 
-    Attributes (SI): ``mc, jc`` car body mass [kg] and pitch inertia [kg m^2];
-    ``mt, jt`` one bogie; ``mw`` one wheelset [kg]; ``k1, c1`` primary
-    suspension per wheelset [N/m, N s/m]; ``k2, c2`` secondary per bogie;
-    ``lc`` bogie pivot distance [m]; ``lt`` wheelbase [m]; ``radius`` wheel
-    radius [m]; ``share`` fraction of the car on the modelled rail [-].
+    Attributes
+    ----------
+    mc : float
+        Car body mass [kg].
+    jc : float
+        Car body pitch inertia [kg m^2].
+    mt : float
+        Mass of one bogie [kg].
+    jt : float
+        Pitch inertia of one bogie [kg m^2].
+    mw : float
+        Mass of one wheelset [kg].
+    k1 : float
+        Primary suspension stiffness per wheelset [N/m].
+    c1 : float
+        Primary suspension damping per wheelset [N s/m].
+    k2 : float
+        Secondary suspension stiffness per bogie [N/m].
+    c2 : float
+        Secondary suspension damping per bogie [N s/m].
+    lc : float
+        Distance between the bogie pivots [m].
+    lt : float
+        Bogie wheelbase [m], < ``lc``.
+    radius : float
+        Wheel radius [m].
+    share : float
+        Fraction of the car carried by the modelled rail, 0 < share <= 1 [-].
     """
 
     mc: float
@@ -146,7 +169,17 @@ class VehicleParams:
 
 @dataclass(frozen=True)
 class RailParams:
-    """Euler-Bernoulli rail: ``E`` [Pa], ``I`` [m^4], ``m`` mass per length [kg/m]."""
+    """Euler-Bernoulli rail.
+
+    Attributes
+    ----------
+    E : float
+        Young's modulus [Pa].
+    I : float
+        Second moment of area [m^4].
+    m : float
+        Mass per length [kg/m].
+    """
 
     E: float
     I: float
@@ -162,8 +195,24 @@ class RailParams:
 class SupportParams:
     """Per-rail-seat support chain rail -> pad -> sleeper -> ballast -> subgrade -> ground.
 
-    ``kp, cp`` fastener [N/m, N s/m]; ``ms`` sleeper mass [kg]; ``ks, cs``
-    ballast; ``mb`` ballast mass [kg]; ``kb, cb`` subgrade.
+    Attributes
+    ----------
+    kp : float
+        Fastener (pad) stiffness [N/m].
+    cp : float
+        Fastener damping [N s/m].
+    ms : float
+        Sleeper mass per rail seat [kg].
+    ks : float
+        Ballast stiffness [N/m].
+    cs : float
+        Ballast damping [N s/m].
+    mb : float
+        Ballast mass [kg].
+    kb : float
+        Subgrade stiffness [N/m].
+    cb : float
+        Subgrade damping [N s/m].
     """
 
     kp: float
@@ -183,7 +232,22 @@ class SupportParams:
 
 @dataclass(frozen=True)
 class TrackParams:
-    """Periodic track: rail, support, sleeper spacing ``l`` [m] and rail model."""
+    """Periodic track: rail, support, sleeper spacing and rail model.
+
+    Attributes
+    ----------
+    rail : RailParams
+    support : SupportParams
+        The support at every sleeper.
+    l : float
+        Sleeper spacing [m].
+    rail_model : {"exact", "fe"}
+        Rail span model of the frequency solver: exact Euler-Bernoulli span
+        or Hermite beam elements.
+    fe_elements : int
+        Hermite elements per bay (``track.fe_elements_per_bay``), >= 1; used
+        by ``rail_model = "fe"`` and by the time-domain model.
+    """
 
     rail: RailParams
     support: SupportParams
@@ -194,7 +258,18 @@ class TrackParams:
 
 @dataclass(frozen=True)
 class ContactParams:
-    """Hertz contact: ``G`` [m/N^(2/3)], gravity ``g`` [m/s^2], optional fixed ``kh`` [N/m]."""
+    """Hertz wheel-rail contact.
+
+    Attributes
+    ----------
+    G : float
+        Hertz contact constant [m/N^(2/3)].
+    g : float
+        Gravitational acceleration [m/s^2].
+    kh : float or None
+        Fixed linearised contact stiffness [N/m]; None: computed from ``G``
+        and the static wheel load (:attr:`System.kh`).
+    """
 
     G: float
     g: float
@@ -203,8 +278,20 @@ class ContactParams:
 
 @dataclass(frozen=True)
 class IrregularityParams:
-    """Irregularity spectrum definition: ``kind`` "german" (A_v [m rad],
-    Omega_c, Omega_r [rad/m]) or "table" (``file``, resolved absolute path)."""
+    """Irregularity spectrum definition.
+
+    Attributes
+    ----------
+    kind : {"german", "table"}
+        German closed-form spectrum or a tabulated CSV spectrum.
+    A_v : float or None
+        Roughness constant [m rad] (``"german"`` only).
+    Omega_c, Omega_r : float or None
+        Cut-off spatial angular frequencies [rad/m] (``"german"`` only).
+    file : str or None
+        Resolved absolute path of the CSV table (``"table"`` only; format
+        as :meth:`~freqsolver.spectra.TabulatedSpectrum.from_csv`).
+    """
 
     kind: str
     A_v: float | None = None
@@ -215,8 +302,14 @@ class IrregularityParams:
 
 @dataclass(frozen=True)
 class LayoutParams:
-    """Where the vehicle stands on the track: ``wheel1_offset`` [m] of wheel 1
-    past the sleeper behind it (0 <= offset < sleeper spacing)."""
+    """Where the vehicle stands on the track.
+
+    Attributes
+    ----------
+    wheel1_offset : float
+        Position of wheel 1 past the sleeper behind it [m],
+        0 <= offset < sleeper spacing.
+    """
 
     wheel1_offset: float
 
@@ -245,7 +338,24 @@ class System:
     source: str = "<tree>"
 
     def get(self, key: str) -> Any:
-        """Value of a dotted key in the resolved tree, e.g. ``"track.fastener.k"``."""
+        """Value of a dotted key in the resolved tree.
+
+        Parameters
+        ----------
+        key : str
+            Dotted key, e.g. ``"track.fastener.k"``; a table's key returns
+            that table as a dict.
+
+        Returns
+        -------
+        object
+            The value, in the unit given by :data:`SCHEMA`.
+
+        Raises
+        ------
+        ModelInputError
+            For a key not in the tree.
+        """
         node: Any = self.tree
         for part in key.split("."):
             if not isinstance(node, dict) or part not in node:
@@ -254,7 +364,25 @@ class System:
         return node
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> "System":
-        """A new system with dotted-key overrides applied and re-validated."""
+        """A new system with dotted-key overrides applied and re-validated.
+
+        Parameters
+        ----------
+        overrides : mapping of str to value
+            Dotted keys of :data:`SCHEMA` (SI values), e.g.
+            ``{"track.fastener.k": 1.2e8}``; strings are converted to the
+            key's type. A relative ``irregularity.file`` is looked up among
+            the packaged data files.
+
+        Returns
+        -------
+        System
+
+        Raises
+        ------
+        ModelInputError
+            Unknown keys or invalid values.
+        """
         tree = copy.deepcopy(self.tree)
         _apply_overrides(tree, overrides)
         return system_from_tree(tree, source=self.source, base_dir=None)
@@ -551,5 +679,18 @@ def dumps_toml(tree: Mapping[str, Any], units: bool = False) -> str:
 
 
 def replace_params(obj, **changes):
-    """``dataclasses.replace`` re-exported for frozen parameter objects."""
+    """``dataclasses.replace`` re-exported for frozen parameter objects.
+
+    Parameters
+    ----------
+    obj : dataclass instance
+        E.g. a :class:`SupportParams`.
+    **changes
+        New field values (SI). Not validated against :data:`SCHEMA`.
+
+    Returns
+    -------
+    same type as ``obj``
+        A copy with the changed fields.
+    """
     return replace(obj, **changes)

@@ -85,6 +85,12 @@ def wave_eigenvalues(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``mu^4 - c1 mu^3 + c2 mu^2 - c1 mu + 1``; with ``lambda = mu + 1/mu`` it
     reduces to ``lambda^2 - c1 lambda + c2 - 2 = 0``.
 
+    Parameters
+    ----------
+    S : ndarray, shape (4, 4, nf)
+        Non-dimensional cell transfer matrix (:func:`transfer_matrix`),
+        symplectic with the plain transpose.
+
     Returns
     -------
     nu_grow, mu_decay : ndarray, shape (2, nf)
@@ -174,10 +180,21 @@ def wheel_layout(X: np.ndarray, l: float) -> tuple[np.ndarray, np.ndarray]:
 def max_frequency(track: TrackParams) -> float:
     """Highest frequency [Hz] the track model serves: 0.95 x the bay's pinned-pinned frequency.
 
-    The rail is an Euler-Bernoulli beam without shear or rotary inertia; at
-    the pinned-pinned frequency (about 1.4 kHz for the baseline) that model
-    no longer describes a real rail, and the exact span series is built for
-    ``beta L`` up to about pi.
+    The limit is physical: the rail is an Euler-Bernoulli beam without shear
+    or rotary inertia, and near the pinned-pinned frequency (``beta l = pi``,
+    about 1.4 kHz for the baseline) that model no longer describes a real
+    rail. The exact span series itself
+    (:func:`~freqsolver.rail.span_stiffness_exact`) is accurate up to
+    ``beta L = 8``.
+
+    Parameters
+    ----------
+    track : TrackParams
+
+    Returns
+    -------
+    float
+        ``0.95 pi / (2 l^2) sqrt(EI/m)`` [Hz].
     """
     return 0.95 * pinned_pinned_frequency(track.rail.EI, track.rail.m, track.l)
 
@@ -238,16 +255,36 @@ class PeriodicTrack:
         return (K * fac.reshape(fac.shape + (1,) * (K.ndim - 2))).astype(complex, copy=False)
 
     def span(self, L: float) -> np.ndarray:
-        """Non-dimensional dynamic stiffness of a rail span of length ``L`` [m], shape (4, 4, nf).
+        """Non-dimensional dynamic stiffness of a rail span of length ``L`` (cached).
 
         Exact Euler-Bernoulli for ``rail_model = "exact"``; for ``"fe"`` the
         span is made of Hermite elements of the bay's element length.
+
+        Parameters
+        ----------
+        L : float
+            Span length [m], > 0. The exact model needs ``beta L <= 8``,
+            which holds for ``L <= l`` up to :func:`max_frequency`.
+
+        Returns
+        -------
+        ndarray, shape (4, 4, nf), complex
+            Over ``(w1/l, theta1, w2/l, theta2)``, end forces in ``EI/l^2``
+            and moments in ``EI/l``: a translational entry is the SI
+            stiffness [N/m] times ``l^3/EI``.
         """
         self.prepare_spans([L])
         return self._span_cache[round(L / self.l, 12)]
 
     def prepare_spans(self, lengths) -> None:
-        """Compute the spans of several lengths [m] in one vectorised pass (cached)."""
+        """Compute and cache the spans of several lengths (exact model: in one vectorised pass).
+
+        Parameters
+        ----------
+        lengths : iterable of float
+            Span lengths [m], > 0; lengths equal to 12 digits in units of
+            ``l`` share one cache entry.
+        """
         keys = {round(L / self.l, 12): L for L in lengths}
         todo = [k for k in keys if k not in self._span_cache]
         if not todo:
@@ -281,6 +318,17 @@ class PeriodicTrack:
         Written with decaying waves only: on the state at node k,
         ``v_k = [I; -K_right] A_right^k a + [I; K_left] A_left^(k-n) b``,
         and both powers have spectral radius below one.
+
+        Parameters
+        ----------
+        n : int
+            Number of cells, >= 1.
+
+        Returns
+        -------
+        ndarray, shape (4, 4, nf), complex
+            Non-dimensional, over ``(q_0, q_n)`` with ``q = (w/l, theta)``,
+            scaled as :meth:`span`.
         """
         if n in self._stretch_cache:
             return self._stretch_cache[n]

@@ -64,12 +64,14 @@ def _result_label(res) -> str:
     return f"{res.speed_kmh:.4g} km/h"
 
 
-def _style_log(ax, fmin: float, fmax: float, ymax: float) -> None:
+def _style_log(ax, fmin: float, fmax: float, ymax: float, ybottom: float | None = None) -> None:
+    """Log-log axes showing ``_LOG_DECADES`` below ``ymax`` (or down to ``ybottom``)."""
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlim(fmin, fmax)
     if ymax > 0 and np.isfinite(ymax):
-        ax.set_ylim(ymax * 10.0 ** -_LOG_DECADES, ymax * 3.0)
+        bottom = ymax * 10.0 ** -_LOG_DECADES if ybottom is None else ybottom
+        ax.set_ylim(bottom, ymax * 3.0)
     ax.grid(True, which="major", alpha=0.3)
 
 
@@ -106,6 +108,7 @@ def plot_psds(results, names: Sequence[str], ax=None, labels: Sequence[str] | No
         _, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
     mixed = len({psd_unit(n) for n in names}) > 1
     ymax, fmin, fmax = 0.0, np.inf, 0.0
+    line_maxes = []
     for res, lab in zip(results, labels):
         for n in names:
             y = res.psd(n)
@@ -113,8 +116,12 @@ def plot_psds(results, names: Sequence[str], ax=None, labels: Sequence[str] | No
             text = name_lab if len(results) == 1 else (lab if len(names) == 1 else f"{lab}: {name_lab}")
             ax.plot(res.f, y, lw=1.0, label=text)
             ymax = max(ymax, float(np.max(y)))
+            line_maxes.append(float(np.max(y)))
         fmin, fmax = min(fmin, float(res.f[0])), max(fmax, float(res.f[-1]))
-    _style_log(ax, fmin, fmax, ymax)
+    # Mixed units (e.g. N^2/Hz beside (m/s^2)^2/Hz) differ by many decades: keep every line's top decades.
+    positive = [m for m in line_maxes if m > 0]
+    bottom = min(positive) * 10.0 ** -_LOG_DECADES if mixed and positive else None
+    _style_log(ax, fmin, fmax, ymax, bottom)
     ax.set_xlabel("Frequency f [Hz]")
     ax.set_ylabel(_ylabel(names))
     ax.legend(fontsize="small")
@@ -214,5 +221,10 @@ def baseline_figure(result, title: str | None = None):
 
 
 def close(fig) -> None:
-    """Release a figure made here (pyplot keeps figures alive until closed)."""
+    """Release a figure made here (pyplot keeps figures alive until closed).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    """
     plt.close(fig)

@@ -212,5 +212,20 @@ def span_stiffness_fe(EI: float, m: float, L: float, n_el: int, omega) -> np.nda
 
 
 def pinned_pinned_frequency(EI: float, m: float, L: float) -> float:
-    """First pinned-pinned frequency of a span [Hz]: ``pi/(2 L^2) sqrt(EI/m)``."""
+    """First pinned-pinned frequency of a span [Hz]: ``pi/(2 L^2) sqrt(EI/m)``.
+
+    Parameters
+    ----------
+    EI : float
+        Bending stiffness [N m^2].
+    m : float
+        Mass per length [kg/m].
+    L : float
+        Span length [m] (the sleeper spacing for a bay).
+
+    Returns
+    -------
+    float
+        Frequency [Hz] at which ``beta L = pi``.
+    """
     return math.pi / (2 * L * L) * math.sqrt(EI / m)

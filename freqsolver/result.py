@@ -99,16 +99,48 @@ class RandomResponse:
         """Complex transfer function of a channel per metre of profile at wheel 1, shape (nf,).
 
         Velocity and acceleration are ``i omega`` and ``-omega^2`` times the displacement.
+
+        Parameters
+        ----------
+        name : str
+            Channel name (see :mod:`freqsolver.channels`).
+
+        Returns
+        -------
+        ndarray, shape (nf,), complex
+            [channel unit / m].
         """
         base, q = parse(name)
         return self.H[_INDEX[base]] * (1j * self.omega) ** quantity_order(q)
 
     def psd(self, name: str) -> np.ndarray:
-        """One-sided PSD of a channel, shape (nf,), in the square of its unit per Hz."""
+        """One-sided PSD of a channel, shape (nf,), in the square of its unit per Hz.
+
+        Parameters
+        ----------
+        name : str
+            Channel name (see :mod:`freqsolver.channels`).
+
+        Returns
+        -------
+        ndarray, shape (nf,)
+            ``|H|^2 S_r`` [unit^2/Hz] (see :meth:`psd_unit`).
+        """
         return np.abs(self.transfer(name)) ** 2 * self.S_r
 
     def csd(self, a: str, b: str) -> np.ndarray:
-        """One-sided cross-spectral density ``S_ab = conj(H_a) H_b S_r``, shape (nf,)."""
+        """One-sided cross-spectral density ``S_ab = conj(H_a) H_b S_r``, shape (nf,).
+
+        Parameters
+        ----------
+        a, b : str
+            Channel names (see :mod:`freqsolver.channels`).
+
+        Returns
+        -------
+        ndarray, shape (nf,), complex
+            [unit_a unit_b / Hz].
+        """
         return np.conj(self.transfer(a)) * self.transfer(b) * self.S_r
 
     def csd_matrix(self, names) -> np.ndarray:
@@ -116,34 +148,118 @@ class RandomResponse:
 
         Hermitian positive semidefinite at every frequency (rank one: a single
         coherent input drives every channel).
+
+        Parameters
+        ----------
+        names : sequence of str, length n
+            Channel names (see :mod:`freqsolver.channels`).
+
+        Returns
+        -------
+        ndarray, shape (n, n, nf), complex
+            Entry ``(i, j)`` is ``csd(names[i], names[j])``.
         """
         Hs = np.stack([self.transfer(n) for n in names])
         return np.conj(Hs)[:, None, :] * Hs[None, :, :] * self.S_r
 
     def moment(self, name: str, k: int = 0, band: tuple[float, float] | None = None) -> float:
-        """Spectral moment ``m_k = int f^k S(f) df`` over a band [unit^2 Hz^k]."""
+        """Spectral moment ``m_k = int f^k S(f) df`` over a band, ``f`` in Hz.
+
+        Parameters
+        ----------
+        name : str
+            Channel name (see :mod:`freqsolver.channels`).
+        k : int
+            Order of the moment.
+        band : (f1, f2) or None
+            Band edges [Hz] within the solved range; None: the whole grid.
+
+        Returns
+        -------
+        float
+            [unit^2 Hz^k].
+        """
         return float(band_integral(self.f, self.f**k * self.psd(name), band))
 
     def variance(self, name: str, band: tuple[float, float] | None = None) -> float:
-        """Variance over a band (default: the solved range), ``m_0`` [unit^2]."""
+        """Variance over a band (default: the solved range), ``m_0`` [unit^2].
+
+        Parameters
+        ----------
+        name : str
+            Channel name (see :mod:`freqsolver.channels`).
+        band : (f1, f2) or None
+            Band edges [Hz] within the solved range; None: the whole grid.
+
+        Returns
+        -------
+        float
+        """
         return self.moment(name, 0, band)
 
     def rms(self, name: str, band: tuple[float, float] | None = None) -> float:
-        """RMS value over a band (default: the solved range) [unit]."""
+        """RMS value over a band (default: the solved range) [unit].
+
+        Parameters
+        ----------
+        name : str
+            Channel name (see :mod:`freqsolver.channels`).
+        band : (f1, f2) or None
+            Band edges [Hz] within the solved range; None: the whole grid.
+
+        Returns
+        -------
+        float
+        """
         return float(np.sqrt(self.variance(name, band)))
 
     def psd_unit(self, name: str) -> str:
-        """Unit of :meth:`psd` for a channel."""
+        """Unit of :meth:`psd` for a channel, e.g. ``"(m/s^2)^2/Hz"``.
+
+        Parameters
+        ----------
+        name : str
+            Channel name (see :mod:`freqsolver.channels`).
+
+        Returns
+        -------
+        str
+        """
         return psd_unit(name)
 
     def table(self, names=None) -> tuple[list[str], np.ndarray]:
-        """Column names and a ``(nf, 1 + n)`` array: ``f_hz`` and the PSD of each channel."""
+        """Column names and a ``(nf, 1 + n)`` array: ``f_hz`` and the PSD of each channel.
+
+        Parameters
+        ----------
+        names : sequence of str, length n, optional
+            Channel names; default every channel (:attr:`channels`).
+
+        Returns
+        -------
+        columns : list of str
+            ``["f_hz", *names]``.
+        data : ndarray, shape (nf, 1 + n)
+            Frequencies [Hz] and the PSDs [unit^2/Hz] (one row per frequency).
+        """
         names = list(self.channels if names is None else names)
         data = np.column_stack([self.f] + [self.psd(n) for n in names])
         return ["f_hz"] + names, data
 
     def plot(self, names=("carbody.bounce.acc", "bogie1.bounce.acc", "contact1.force", "rail1.acc"), ax=None):
-        """Plot PSDs of some channels (matplotlib, imported lazily). Returns the axes."""
+        """Plot PSDs of some channels (matplotlib, imported lazily).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Channel names (see :mod:`freqsolver.channels`).
+        ax : matplotlib.axes.Axes, optional
+            Axes to draw on; default a new figure.
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+        """
         from .plotting import plot_psds
 
         return plot_psds([self], list(names), ax=ax)

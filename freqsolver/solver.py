@@ -54,7 +54,26 @@ class TrackCache:
 
 
 def default_frequencies(fmin: float = 0.2, fmax: float = 100.0, n: int = 2000) -> np.ndarray:
-    """Log-spaced frequency grid [Hz], shape (n,) (default: the paper's 0.2-100 Hz)."""
+    """Log-spaced frequency grid [Hz], shape (n,) (default: the paper's 0.2-100 Hz).
+
+    Parameters
+    ----------
+    fmin : float
+        Lowest frequency [Hz], > 0.
+    fmax : float
+        Highest frequency [Hz], > ``fmin``.
+    n : int
+        Number of frequencies, >= 2.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+
+    Raises
+    ------
+    ModelInputError
+        For an invalid ``fmin``, ``fmax`` or ``n``.
+    """
     if not (fmin > 0 and math.isfinite(fmin)):
         raise ModelInputError("fmin", fmin, "must be a finite number > 0 Hz")
     if not (fmax > fmin and math.isfinite(fmax)):
@@ -65,7 +84,25 @@ def default_frequencies(fmin: float = 0.2, fmax: float = 100.0, n: int = 2000) -
 
 
 def check_speed(speed=None, speed_kmh=None) -> float:
-    """Resolve ``speed`` [m/s] or ``speed_kmh`` [km/h] (exactly one) to m/s, validated."""
+    """Resolve ``speed`` [m/s] or ``speed_kmh`` [km/h] (exactly one) to m/s, validated.
+
+    Parameters
+    ----------
+    speed : float, optional
+        Vehicle speed [m/s], > 0.
+    speed_kmh : float, optional
+        Vehicle speed [km/h], > 0.
+
+    Returns
+    -------
+    float
+        Speed [m/s].
+
+    Raises
+    ------
+    ModelInputError
+        If both or neither are given, or the value is not a finite number > 0.
+    """
     if (speed is None) == (speed_kmh is None):
         raise ModelInputError("speed", (speed, speed_kmh), "give exactly one of speed [m/s] or speed_kmh [km/h]")
     name, val = ("speed", speed) if speed is not None else ("speed_kmh", speed_kmh)
@@ -75,7 +112,24 @@ def check_speed(speed=None, speed_kmh=None) -> float:
 
 
 def check_frequencies(f, system: System) -> np.ndarray:
-    """Validate a frequency grid [Hz]: 1-D, finite, > 0, strictly increasing, within the model's range."""
+    """Validate a frequency grid [Hz]: 1-D, finite, > 0, strictly increasing, within the model's range.
+
+    Parameters
+    ----------
+    f : array_like, shape (nf,)
+        Frequencies [Hz].
+    system : System
+        Its track sets the upper limit, :func:`~freqsolver.periodic.max_frequency`.
+
+    Returns
+    -------
+    ndarray, shape (nf,), float
+
+    Raises
+    ------
+    ModelInputError
+        For a grid that breaks any of the rules.
+    """
     arr = np.asarray(f, dtype=float) if not isinstance(f, str) else None
     if arr is None or arr.ndim != 1 or arr.size < 1:
         raise ModelInputError("f", f, "must be a 1-D array of frequencies in Hz")
@@ -91,7 +145,17 @@ def check_frequencies(f, system: System) -> np.ndarray:
 
 
 def wheel_positions(system: System) -> np.ndarray:
-    """Track positions [m] of wheels 1..4 (sleeper 0 at x = 0, wheel 1 at ``layout.wheel1_offset``)."""
+    """Track positions [m] of wheels 1..4 (sleeper 0 at x = 0, wheel 1 at ``layout.wheel1_offset``).
+
+    Parameters
+    ----------
+    system : System
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        ``wheel1_offset - x_j``: the trailing wheels stand at lower x [m].
+    """
     return system.layout.wheel1_offset - np.asarray(system.vehicle.wheel_x)
 
 

@@ -53,7 +53,18 @@ class GermanSpectrum:
     Omega_r: float
 
     def __call__(self, Omega):
-        """Spectral density [m^2/(rad/m)] at ``Omega`` [rad/m] (any shape)."""
+        """Spectral density at ``Omega``.
+
+        Parameters
+        ----------
+        Omega : array_like
+            Spatial angular frequencies [rad/m], any shape.
+
+        Returns
+        -------
+        ndarray, same shape as ``Omega``
+            ``S_v(Omega)`` [m^2/(rad/m)].
+        """
         W2 = np.asarray(Omega, dtype=float) ** 2
         return self.A_v * self.Omega_c**2 / ((W2 + self.Omega_r**2) * (W2 + self.Omega_c**2))
 
@@ -69,6 +80,21 @@ class GermanSpectrum:
         """Closed-form variance [m^2] over a band of ``Omega`` [rad/m] (default 0..inf).
 
         Uses partial fractions: ``1/((W^2+a^2)(W^2+b^2)) = (1/(W^2+a^2) - 1/(W^2+b^2))/(b^2-a^2)``.
+
+        Parameters
+        ----------
+        band : (Omega1, Omega2) or None
+            Band edges [rad/m], ``Omega2`` may be ``inf``; None: 0..inf.
+
+        Returns
+        -------
+        float
+            Variance [m^2].
+
+        Raises
+        ------
+        ModelInputError
+            If ``Omega_c == Omega_r``.
         """
         lo, hi = (0.0, math.inf) if band is None else band
         if self.Omega_c == self.Omega_r:
@@ -131,9 +157,28 @@ class TabulatedSpectrum:
 
     @classmethod
     def from_csv(cls, path: str | Path, outside: str = "error") -> "TabulatedSpectrum":
-        """Read a two-column CSV. The header names the units: ``Omega_rad_per_m,
-        S_m2_per_rad_per_m`` or ``n_cycles_per_m, S_m2_per_cycle_per_m`` (converted:
-        Omega = 2 pi n, S_Omega = S_n / (2 pi)). Lines starting with ``#`` are comments."""
+        """Read a two-column CSV.
+
+        The header names the units: ``Omega_rad_per_m, S_m2_per_rad_per_m`` or
+        ``n_cycles_per_m, S_m2_per_cycle_per_m`` (converted: Omega = 2 pi n,
+        S_Omega = S_n / (2 pi)). Lines starting with ``#`` are comments.
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file.
+        outside : {"zero", "error"}
+            As the class parameter.
+
+        Returns
+        -------
+        TabulatedSpectrum
+
+        Raises
+        ------
+        ModelInputError
+            Unreadable file, bad header or non-numeric rows.
+        """
         path = Path(path)
         try:
             with open(path, newline="") as fh:
@@ -159,7 +204,23 @@ class TabulatedSpectrum:
         return cls(W, S, outside)
 
     def __call__(self, Omega):
-        """Spectral density [m^2/(rad/m)] at ``Omega`` [rad/m]."""
+        """Spectral density at ``Omega``, log-log interpolated.
+
+        Parameters
+        ----------
+        Omega : array_like
+            Spatial angular frequencies [rad/m], any shape.
+
+        Returns
+        -------
+        ndarray, same shape as ``Omega``
+            ``S_v(Omega)`` [m^2/(rad/m)]; 0 outside the table if ``outside = "zero"``.
+
+        Raises
+        ------
+        ModelInputError
+            If ``outside = "error"`` and some ``Omega`` lies outside the table.
+        """
         W = np.asarray(Omega, dtype=float)
         inside = (W >= self.Omega[0]) & (W <= self.Omega[-1])
         if self.outside == "error" and not np.all(inside):
@@ -173,8 +234,19 @@ class TabulatedSpectrum:
         return np.where(inside, out, 0.0)
 
     def variance(self, band: tuple[float, float] | None = None) -> float:
-        """Variance [m^2] over a band of ``Omega`` (default: the table's range),
-        exact for the log-log (power-law) interpolant."""
+        """Variance [m^2] over a band of ``Omega``, exact for the log-log (power-law) interpolant.
+
+        Parameters
+        ----------
+        band : (Omega1, Omega2) or None
+            Band edges [rad/m], clipped to the table's range; None: the
+            table's range.
+
+        Returns
+        -------
+        float
+            Variance [m^2]; 0 for a band outside the table.
+        """
         lo, hi = (self.Omega[0], self.Omega[-1]) if band is None else band
         lo, hi = max(lo, self.Omega[0]), min(hi, self.Omega[-1])
         if hi <= lo:
@@ -213,7 +285,18 @@ def temporal_psd(spectrum: SpatialSpectrum, f, speed: float) -> np.ndarray:
 
 
 def spectrum_from_params(irr) -> SpatialSpectrum:
-    """Spectrum object for an :class:`~freqsolver.params.IrregularityParams`."""
+    """Spectrum object for an :class:`~freqsolver.params.IrregularityParams`.
+
+    Parameters
+    ----------
+    irr : IrregularityParams
+
+    Returns
+    -------
+    GermanSpectrum or TabulatedSpectrum
+        Callable ``S_v(Omega)`` [m^2/(rad/m)], ``Omega`` in rad/m; a table
+        is read with ``outside = "error"``.
+    """
     if irr.kind == "german":
         return GermanSpectrum(irr.A_v, irr.Omega_c, irr.Omega_r)
     return TabulatedSpectrum.from_csv(irr.file)

@@ -29,7 +29,7 @@ from typing import Any, Mapping
 from .errors import ModelInputError
 from .params import SCHEMA, System, data_path, load_system
 from .result import RandomResponse
-from .solver import solve
+from .solver import TrackCache, solve
 
 __all__ = ["Study", "Case", "load_studies", "run_study", "run_all", "slugify", "STUDY_ORDER"]
 
@@ -97,6 +97,13 @@ class Study:
 def slugify(label: str) -> str:
     """Lower-case file-name slug of a label: runs of other characters become ``-``.
 
+    Parameters
+    ----------
+    label : str
+        A case label, e.g. ``"Case 1"``.
+
+    Examples
+    --------
     >>> slugify("Case 1"), slugify("100 km/h")
     ('case-1', '100-km-h')
     """
@@ -154,7 +161,7 @@ def load_studies(path: str | Path | None = None) -> dict[str, Study]:
     ------
     ModelInputError
         Unreadable file, unknown keys (the message names the dotted key),
-        missing labels, bad speeds, unknown override keys, or two cases of a
+        study names other than letters, digits, ``_`` and ``-``, missing labels, bad speeds, unknown override keys, or two cases of a
         study whose labels give the same file name.
     """
     p = data_path("study.toml") if path is None else Path(path)
@@ -178,6 +185,8 @@ def load_studies(path: str | Path | None = None) -> dict[str, Study]:
     for name, table in raw.items():
         if name in scalars:
             continue
+        if not re.fullmatch(r"[A-Za-z0-9_-]+", name):  # the name becomes a folder and a file name
+            raise ModelInputError(name, None, "study names may use only letters, digits, '_' and '-'")
         _unknown(name, table, _STUDY_KEYS)
         title = table.get("title", name)
         if not isinstance(title, str):
@@ -199,7 +208,8 @@ def load_studies(path: str | Path | None = None) -> dict[str, Study]:
     return studies
 
 
-def run_study(study: Study, system: System, f=None, coupling: str = "coupled") -> list[tuple[Case, RandomResponse]]:
+def run_study(study: Study, system: System, f=None, coupling: str = "coupled",
+              track_cache: TrackCache | None = None) -> list[tuple[Case, RandomResponse]]:
     """Solve every case of a study.
 
     Parameters
@@ -211,6 +221,9 @@ def run_study(study: Study, system: System, f=None, coupling: str = "coupled") -
         Frequencies [Hz]; default :func:`freqsolver.solver.default_frequencies`.
     coupling : {"coupled", "independent"}
         Passed to :func:`freqsolver.solve`.
+    track_cache : TrackCache, optional
+        Shared track responses: cases that change only the speed or the
+        vehicle reuse the track solve (default: a new cache for this study).
 
     Returns
     -------
@@ -222,10 +235,11 @@ def run_study(study: Study, system: System, f=None, coupling: str = "coupled") -
     ModelInputError
         If a case's overrides or speed, or the grid, are invalid for this system.
     """
+    cache = TrackCache() if track_cache is None else track_cache
     out = []
     for case in study.cases:
         sys_c = system.with_overrides(case.overrides) if case.overrides else system
-        out.append((case, solve(sys_c, speed_kmh=case.speed_kmh, f=f, coupling=coupling)))
+        out.append((case, solve(sys_c, speed_kmh=case.speed_kmh, f=f, coupling=coupling, track_cache=cache)))
     return out
 
 
@@ -250,4 +264,5 @@ def run_all(system: System | None = None, f=None, coupling: str = "coupled",
     """
     system = load_system() if system is None else system
     studies = load_studies() if studies is None else studies
-    return {name: run_study(st, system, f=f, coupling=coupling) for name, st in studies.items()}
+    cache = TrackCache()  # the baseline track recurs in the speed and suspension studies
+    return {name: run_study(st, system, f=f, coupling=coupling, track_cache=cache) for name, st in studies.items()}

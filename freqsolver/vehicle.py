@@ -58,7 +58,17 @@ class VehicleModel:
         return self.M.shape[0]
 
     def dynamic_stiffness(self, omega) -> np.ndarray:
-        """``K + i omega C - omega^2 M``, shape (n, n, nf), for ``omega`` [rad/s] of shape (nf,)."""
+        """Dynamic stiffness ``K + i omega C - omega^2 M``.
+
+        Parameters
+        ----------
+        omega : array_like, shape (nf,)
+            Angular frequencies [rad/s].
+
+        Returns
+        -------
+        ndarray, shape (n, n, nf), complex
+        """
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
         D = np.zeros(self.K.shape + omega.shape, dtype=complex)
         w2 = omega**2
@@ -73,6 +83,16 @@ class VehicleModel:
         Solves the static equilibrium with the wheels on rigid ground (the
         vehicle is statically determinate on four wheels only for symmetric
         layouts, so this uses the suspension stiffness).
+
+        Parameters
+        ----------
+        g : float
+            Gravitational acceleration [m/s^2].
+
+        Returns
+        -------
+        ndarray, shape (nw,)
+            Force [N] at each wheel, compression positive, in the order of ``wheel_dofs``.
         """
         nw = len(self.wheel_dofs)
         free = [i for i in range(self.n) if i not in self.wheel_dofs]

@@ -112,6 +112,22 @@ def test_repeated_set_and_independent_coupling(tmp_path):
     assert "coupling = independent" in comments
 
 
+def test_set_irregularity_file_is_relative_to_cwd(tmp_path, monkeypatch):
+    from freqsolver.spectra import german_low
+
+    W = np.geomspace(0.01, 20.0, 400)  # [rad/m], covers 2 pi f / v for 0.2-100 Hz at 250 km/h
+    rows = "\n".join(f"{w:.17g},{s:.17g}" for w, s in zip(W, german_low()(W)))
+    (tmp_path / "spec.csv").write_text("Omega_rad_per_m,S_m2_per_rad_per_m\n" + rows + "\n")
+    monkeypatch.chdir(tmp_path)
+    assert main(["psd", *SMALL_N, "--set", "irregularity.kind=table", "--set", "irregularity.file=spec.csv",
+                 "--channels", "contact1.force", "--out", "t.csv"]) == 0
+    _, data, comments = read_csv(tmp_path / "t.csv")
+    sys_ = load_system(overrides={"irregularity.kind": "table", "irregularity.file": str(tmp_path / "spec.csv")})
+    ref = solve(sys_, speed_kmh=250.0, f=default_frequencies(n=120))
+    np.testing.assert_allclose(data[:, 1], ref.psd("contact1.force"), rtol=CSV_RTOL, atol=0)
+    assert _comment_toml(comments)["irregularity"]["file"] == str(tmp_path / "spec.csv")
+
+
 def test_plot_option_writes_png(tmp_path):
     png = tmp_path / "sub" / "fig.png"
     assert main(["psd", *SMALL_N, "--out", str(tmp_path / "a.csv"), "--plot", str(png)]) == 0

@@ -6,9 +6,11 @@ couplings, twelve channels, plus the resolved parameter TOML).
 
 Tolerance rtol = 1e-9: the solver is deterministic double-precision
 arithmetic with no iteration, random numbers or adaptive steps, so a
-refactoring that only reorders operations moves the PSDs by round-off
-(about 1e-14 relative, measured). A difference beyond 1e-9 means the physics
-or the parameters changed. If that was deliberate, regenerate the file with
+refactoring that only reorders operations moves the PSDs by round-off.
+Measured: ~1e-14 for reordered matrix products; up to 2.5e-10 after the PEM
+elimination was rewritten, at car-body acceleration near 26 Hz where the PSD
+is 2e-9 of its peak. A difference beyond 1e-9 means the physics or the
+parameters changed. If that was deliberate, regenerate the file with
 ``python scripts/make_golden.py`` and commit it with the change.
 """
 

@@ -94,6 +94,7 @@ _GOOD_CASE = '[[s.case]]\nlabel = "A"\n'
     ('baseline_speed_kmh = 0\n[s]\nfigure = 5\n' + _GOOD_CASE, "baseline_speed_kmh"),
     ('baseline_speed_kmh = 250.0\n[s]\nfigure = 5\n', "s.case"),
     ('baseline_speed_kmh = 250.0\n[s\n', "--study-file"),
+    ('baseline_speed_kmh = 250.0\n["../up"]\nfigure = 5\n[["../up".case]]\nlabel = "A"\n', "../up"),
 ])
 def test_bad_study_file_names_the_key(tmp_path, text, field):
     p = tmp_path / "study.toml"

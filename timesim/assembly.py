@@ -1,0 +1,251 @@
+"""Finite-track and vehicle matrices for the time-domain model (the one place it is built).
+
+The rail is made of the same Hermite elements (:func:`freqsolver.rail.hermite_element`),
+each sleeper carries the same support (:func:`freqsolver.support.support_matrices`)
+and the vehicle is the same 10-DOF model (:func:`freqsolver.vehicle.vehicle_model`)
+as in the frequency solver; only the track is finite here.
+
+Coordinates ``q`` (all up positive, SI), in this order::
+
+    [0, 10)              vehicle (freqsolver.vehicle.DOF_NAMES)
+    [10, 10 + 2 nn)      rail nodes: (w, theta) of node 0 .. nn-1, node k at x = x_first + k h
+    then ns sleepers, then ns ballast blocks (support n under rail node n * ne)
+
+Contact j reads the rail at track position ``X_j`` through the Hermite shape
+functions of the element holding it: ``w_rail,j = g_j . q``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sps
+
+from freqsolver.errors import ModelInputError
+from freqsolver.params import System
+from freqsolver.periodic import wheel_layout
+from freqsolver.rail import hermite_element, hermite_shape
+from freqsolver.solver import wheel_positions
+from freqsolver.support import support_matrices
+from freqsolver.vehicle import vehicle_model
+
+__all__ = ["TrackModel", "assemble", "contact_row", "fixed_contact"]
+
+NV = 10  # vehicle coordinates
+
+
+@dataclass(frozen=True, eq=False)
+class TrackModel:
+    """Assembled linear vehicle + finite-track model (no contact springs).
+
+    Attributes
+    ----------
+    M, C, K : scipy.sparse.csr_matrix, shape (n, n)
+        Mass [kg...], damping [N s/m...], stiffness [N/m...] of the vehicle
+        and the free-ended finite track, uncoupled.
+    gravity : ndarray, shape (n,)
+        Weight of every coordinate [N] (pitch and rail rotations: 0; the
+        rail's weight through its consistent load vector).
+    n_bays, ne : int
+        Number of bays and Hermite elements per bay.
+    l : float
+        Sleeper spacing [m].
+    x_first : float
+        Track position of rail node 0 (a sleeper) [m].
+    ring : bool
+        True for a closed (periodic) ring of ``n_bays`` bays.
+    wheel_X : ndarray, shape (4,)
+        Initial wheel positions along the track [m].
+    kh : float
+        Linear contact stiffness [N/m].
+    slices : dict
+        ``"vehicle"``, ``"rail"``, ``"sleeper"``, ``"ballast"`` -> slice of q.
+    """
+
+    M: sps.csr_matrix
+    C: sps.csr_matrix
+    K: sps.csr_matrix
+    gravity: np.ndarray
+    n_bays: int
+    ne: int
+    l: float
+    x_first: float
+    ring: bool
+    wheel_X: np.ndarray
+    kh: float
+    slices: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        """Number of coordinates."""
+        return self.M.shape[0]
+
+    @property
+    def h(self) -> float:
+        """Element length [m]."""
+        return self.l / self.ne
+
+    @property
+    def n_nodes(self) -> int:
+        """Number of rail nodes."""
+        return self.n_bays * self.ne + (0 if self.ring else 1)
+
+    def rail_dof(self, node: int) -> int:
+        """Index in q of the deflection of rail node ``node`` (its rotation follows)."""
+        if self.ring:
+            node %= self.n_nodes
+        return self.slices["rail"].start + 2 * node
+
+    def sleeper_dof(self, sleeper: int) -> int:
+        """Index in q of sleeper ``sleeper`` (counted from node 0's sleeper)."""
+        return self.slices["sleeper"].start + sleeper
+
+    def ballast_dof(self, sleeper: int) -> int:
+        """Index in q of the ballast block under sleeper ``sleeper``."""
+        return self.slices["ballast"].start + sleeper
+
+    def sleeper_of_wheel(self, j: int) -> int:
+        """Sleeper at the lower-x end of the bay holding wheel j (0-based) initially."""
+        bay, _ = wheel_layout(self.wheel_X[j:j + 1] - self.x_first, self.l)
+        return int(bay[0])
+
+
+def contact_row(model: TrackModel, X: float, derivative: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Where and how the rail is read at track position ``X`` [m].
+
+    Parameters
+    ----------
+    model : TrackModel
+    X : float
+        Track position [m] (on a ring, taken modulo its length).
+    derivative : {0, 1, 2}
+        Rail deflection, slope or curvature.
+
+    Returns
+    -------
+    dofs : ndarray of int, shape (4,)
+        The four coordinates of the element holding X.
+    weights : ndarray, shape (4,)
+        Hermite shape-function values: ``w(X) = weights . q[dofs]``.
+    """
+    s = (X - model.x_first) / model.h
+    if model.ring:
+        s %= model.n_bays * model.ne
+    e = int(np.floor(s + 1e-9))
+    if not model.ring:
+        if e < 0 or e > model.n_bays * model.ne - 1 + (1 if s <= model.n_bays * model.ne + 1e-9 else 0):
+            raise ModelInputError("X", X, "position outside the finite track")
+        e = min(e, model.n_bays * model.ne - 1)
+    local = (s - e) * model.h
+    d0, d1 = model.rail_dof(e), model.rail_dof(e + 1)
+    return np.array([d0, d0 + 1, d1, d1 + 1]), hermite_shape(local, model.h, derivative)
+
+
+def assemble(system: System, *, margin_bays: int = 25, ring_bays: int | None = None, ne: int | None = None) -> TrackModel:
+    """Assemble the vehicle and a finite track from the system's element and support definitions.
+
+    Parameters
+    ----------
+    system : System
+    margin_bays : int
+        Free track beyond the outer wheels' bays on each side (open track).
+        Waves below 100 Hz decay by at least ``|mu| <= 0.7`` per bay on the
+        baseline track, so 25 bays leave reflections below 1e-3 (a test
+        compares 25 and 50).
+    ring_bays : int, optional
+        Build a closed ring of this many bays instead (the ``moving`` mode).
+    ne : int, optional
+        Hermite elements per bay (default: ``track.fe_elements_per_bay``).
+
+    Returns
+    -------
+    TrackModel
+    """
+    tr = system.track
+    ne = tr.fe_elements if ne is None else int(ne)
+    if ne < 1:
+        raise ModelInputError("ne", ne, "must be >= 1")
+    l = tr.l
+    X = wheel_positions(system)
+    bay, _ = wheel_layout(X, l)
+    if ring_bays is None:
+        first = int(bay.min()) - margin_bays
+        n_bays = int(bay.max()) + 1 + margin_bays - first
+        ring = False
+    else:
+        span = float(X.max() - X.min())
+        if ring_bays * l < span + 20 * l:
+            raise ModelInputError("ring_bays", ring_bays, f"the ring must be longer than the vehicle plus 20 bays ({span / l + 20:.0f} bays)")
+        first = int(bay.min()) - (ring_bays - (int(bay.max()) - int(bay.min()) + 1)) // 2
+        n_bays = ring_bays
+        ring = True
+    x_first = first * l
+    nn = n_bays * ne + (0 if ring else 1)
+    ns = n_bays + (0 if ring else 1)  # sleepers: under every bay boundary
+    n = NV + 2 * nn + 2 * ns
+    sl = {"vehicle": slice(0, NV), "rail": slice(NV, NV + 2 * nn),
+          "sleeper": slice(NV + 2 * nn, NV + 2 * nn + ns), "ballast": slice(NV + 2 * nn + ns, n)}
+
+    rows, cols, kv, cv, mv = [], [], [], [], []
+
+    def add(idx, Kb, Cb, Mb):
+        for a, ia in enumerate(idx):
+            for b, ib in enumerate(idx):
+                if Kb[a, b] or Cb[a, b] or Mb[a, b]:
+                    rows.append(ia); cols.append(ib)
+                    kv.append(Kb[a, b]); cv.append(Cb[a, b]); mv.append(Mb[a, b])
+
+    veh = vehicle_model(system.vehicle)
+    add(range(NV), veh.K, veh.C, veh.M)
+    g = system.contact.g
+    gravity = np.zeros(n)
+    gravity[:NV] = -g * np.diag(veh.M) * np.array([0.0 if nm.endswith("pitch") else 1.0 for nm in veh.dof_names])
+
+    rail = tr.rail
+    h = l / ne
+    Ke, Me = hermite_element(rail.EI, rail.m, h)
+    Z4 = np.zeros((4, 4))
+    fe = -g * rail.m * h * np.array([0.5, h / 12, 0.5, -h / 12])  # consistent weight of one element
+    model_stub = TrackModel(M=None, C=None, K=None, gravity=None, n_bays=n_bays, ne=ne, l=l, x_first=x_first,
+                            ring=ring, wheel_X=X, kh=system.kh, slices=sl)
+    for e in range(n_bays * ne):
+        d0, d1 = model_stub.rail_dof(e), model_stub.rail_dof(e + 1)
+        idx = [d0, d0 + 1, d1, d1 + 1]
+        add(idx, Ke, Z4, Me)
+        gravity[idx] += fe
+    Ms, Cs, Ks = support_matrices(tr.support)
+    for s in range(ns):
+        idx = [model_stub.rail_dof(s * ne), sl["sleeper"].start + s, sl["ballast"].start + s]
+        add(idx, Ks, Cs, Ms)
+        gravity[idx[1]] += -g * tr.support.ms
+        gravity[idx[2]] += -g * tr.support.mb
+    K = sps.csr_matrix((kv, (rows, cols)), shape=(n, n))
+    C = sps.csr_matrix((cv, (rows, cols)), shape=(n, n))
+    M = sps.csr_matrix((mv, (rows, cols)), shape=(n, n))
+    return TrackModel(M=M, C=C, K=K, gravity=gravity, n_bays=n_bays, ne=ne, l=l, x_first=x_first,
+                      ring=ring, wheel_X=X, kh=system.kh, slices=sl)
+
+
+def fixed_contact(model: TrackModel) -> tuple[sps.csr_matrix, np.ndarray]:
+    """Contact springs at the initial wheel positions and the irregularity load pattern.
+
+    Returns
+    -------
+    K_contact : scipy.sparse.csr_matrix, shape (n, n)
+        ``sum_j kh (g_j - e_wj)(g_j - e_wj)^T`` [N/m].
+    B_r : ndarray, shape (n, 4)
+        Generalised force per metre of irregularity at wheel j:
+        ``kh (e_wj - g_j)`` [N/m] (the bump pushes the wheel up and the rail down).
+    G : ndarray, shape (4, n)
+        Rail deflection under wheel j, ``w_j = G[j] . q``.
+    """
+    n = model.n
+    G = np.zeros((4, n))
+    for j in range(4):
+        dofs, wts = contact_row(model, float(model.wheel_X[j]))
+        G[j, dofs] += wts
+    D = G.copy()
+    D[np.arange(4), np.arange(6, 10)] -= 1.0  # g_j - e_wj
+    Kc = sps.csr_matrix(model.kh * D.T @ D)
+    return Kc, -model.kh * D.T, G
