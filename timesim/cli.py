@@ -1,15 +1,138 @@
-"""The ``timesim`` command line (placeholder until the timesim package is written)."""
+"""The ``timesim`` command line: run the Exudyn twin, recover partial logs, inspect logs."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-__all__ = ["main"]
+from freqsolver.cli import parse_sets
+from freqsolver.errors import ModelInputError
+from freqsolver.params import load_system
+
+__all__ = ["main", "build_parser"]
+
+PROG = "timesim"
+
+_EPILOG = """examples:
+  timesim run --mode fixed --speed-kmh 250 --duration 60 --out run.mcap
+  timesim run --mode moving --duration 20 --seed 7 --set track.fastener.k=1.2e8 --out moving.mcap
+  timesim recover run.mcap.part --out run.mcap
+  timesim info run.mcap
+
+Units: SI everywhere except --speed-kmh. The log holds every channel of the
+project vocabulary (see `freqsolver channels`) that exists in the mode, as
+topics signals/<channel>; docs/mcap-format.md describes the file.
+"""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``timesim``."""
+    p = argparse.ArgumentParser(prog=PROG, formatter_class=_Formatter, epilog=_EPILOG,
+                                description="Time-domain twin of the vehicle-track system (Exudyn), "
+                                            "driven by irregularity samples synthesised from the same spectrum "
+                                            "as freqsolver, every signal logged to MCAP.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    r = sub.add_parser("run", formatter_class=_Formatter, help="simulate and log one run",
+                       description="Simulate ramp + settle + duration seconds and log the last `duration` "
+                                   "seconds of every channel to an MCAP file (written as FILE.part, renamed "
+                                   "when complete).")
+    r.add_argument("--mode", choices=("fixed", "moving"), default="fixed",
+                   help="fixed: the vehicle stands, the irregularity moves under it (freqsolver's assumption); "
+                        "moving: the vehicle travels on a ring track")
+    r.add_argument("--system", metavar="FILE", default=None, help="system TOML file (default: packaged baseline)")
+    r.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter by dotted key, e.g. track.fastener.k=1.2e8 (repeatable)")
+    r.add_argument("--speed-kmh", type=float, default=250.0, help="vehicle speed [km/h]")
+    r.add_argument("--duration", type=float, default=60.0, help="logged duration [s]")
+    r.add_argument("--fs", type=float, default=2000.0, help="log sample rate [Hz]")
+    r.add_argument("--dt", type=float, default=None,
+                   help="integration step [s] (default: 1/(k fs) <= 2.5e-4 s, k whole)")
+    r.add_argument("--seed", type=int, default=1, help="seed of the irregularity synthesis")
+    r.add_argument("--method", choices=("random_phase", "gaussian"), default="random_phase",
+                   help="irregularity synthesis: deterministic amplitudes with random phases, or Gaussian amplitudes")
+    r.add_argument("--fmin", type=float, default=0.5, help="lower edge of the band of interest [Hz]")
+    r.add_argument("--fmax", type=float, default=100.0, help="upper edge of the band of interest [Hz]")
+    r.add_argument("--ramp", type=float, default=1.0, help="fade-in of the irregularity [s]")
+    r.add_argument("--settle", type=float, default=2.0, help="settling time after the fade-in, not logged [s]")
+    r.add_argument("--elements-per-bay", type=int, default=2, help="Hermite rail elements per sleeper bay")
+    r.add_argument("--ring-bays", type=int, default=60, help="ring length in bays (moving mode)")
+    r.add_argument("--margin-bays", type=int, default=15, help="free track beyond the outer wheels (fixed mode)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    r.add_argument("--out", required=True, metavar="RUN.mcap", help="output MCAP file")
+
+    rc = sub.add_parser("recover", formatter_class=_Formatter, help="rebuild an indexed file from a partial log",
+                        description="Scan a partial (killed) log linearly and write a valid, indexed MCAP "
+                                    "file with every complete chunk; its run_end record says status = recovered.")
+    rc.add_argument("part", metavar="PART", help="the partial file (e.g. run.mcap.part)")
+    rc.add_argument("--out", default=None, metavar="FILE", help="output file (default: PART without .part)")
+
+    inf = sub.add_parser("info", formatter_class=_Formatter, help="summarise a log",
+                         description="Print a log's run metadata, its channels with sample counts, and whether it is partial.")
+    inf.add_argument("log", metavar="RUN.mcap")
+    return p
+
+
+def _cmd_run(args) -> int:
+    from .run import RunConfig, run
+
+    system = load_system(args.system, parse_sets(args.sets))
+    if not (args.speed_kmh > 0):
+        raise ModelInputError("--speed-kmh", args.speed_kmh, "must be > 0")
+    cfg = RunConfig(mode=args.mode, speed=args.speed_kmh / 3.6, duration=args.duration, fs=args.fs, dt=args.dt,
+                    seed=args.seed, method=args.method, f_band=(args.fmin, args.fmax), ramp=args.ramp,
+                    settle=args.settle, ne=args.elements_per_bay, ring_bays=args.ring_bays,
+                    margin_bays=args.margin_bays)
+    if args.elements_per_bay < 1:
+        raise ModelInputError("--elements-per-bay", args.elements_per_bay, "must be >= 1")
+    summary = run(system, cfg, args.out, progress=not args.no_progress)
+    print(f"wrote {summary.path}: mode {cfg.mode}, {summary.samples} samples x {len(summary_channels(summary))} channels "
+          f"at {cfg.fs:g} Hz, {summary.n_dof} DOF, {summary.simulated:.2f} s simulated in {summary.wall:.1f} s "
+          f"({summary.seconds_per_simulated_second:.3f} s per simulated s)")
+    return 0
+
+
+def summary_channels(summary):
+    """Channels of a run's mode."""
+    from .model import FIXED_CHANNELS
+    from .moving import MOVING_CHANNELS
+
+    return FIXED_CHANNELS if summary.config.mode == "fixed" else MOVING_CHANNELS
+
+
+def _cmd_recover(args) -> int:
+    from .mcaplog import recover
+
+    rep = recover(args.part, args.out)
+    total = sum(rep.messages.values()) if hasattr(rep, "messages") else 0
+    print(f"recovered {rep.path}: {total} messages from {getattr(rep, 'chunks', '?')} complete chunks "
+          f"(last time {rep.last_time_ns / 1e9:.3f} s)")
+    return 0
+
+
+def _cmd_info(args) -> int:
+    from .mcaplog import read_log
+
+    log = read_log(args.log)
+    md = log.metadata
+    print(f"{args.log}: format {md.get('format', '?')}, mode {md.get('mode', '?')}, "
+          f"speed {md.get('speed_kmh', '?')} km/h, seed {md.get('seed', '?')}, "
+          f"{'PARTIAL' if log.partial else 'complete'}")
+    for name in log.channels:
+        sig = log.signal(name)
+        print(f"  {name:24s} {sig.values.size:8d} samples  dt {sig.dt_ns} ns  [{log.units.get(name, '')}]")
+    return 0
+
+
+_COMMANDS = {"run": _cmd_run, "recover": _cmd_recover, "info": _cmd_info}
 
 
 def main(argv=None) -> int:
-    """Parse the arguments and report that ``timesim`` is not implemented yet.
+    """Run the ``timesim`` command.
 
     Parameters
     ----------
@@ -19,15 +142,31 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        1 (not implemented); 0 for ``--help``; 2 for usage errors.
+        0 success, 1 a file could not be read or written, 2 bad input.
     """
-    parser = argparse.ArgumentParser(
-        prog="timesim",
-        description="timesim: not implemented yet (tracked in the timesim issue). This placeholder "
-                    "accepts any arguments and exits with code 1 without writing anything.")
+    parser = build_parser()
     try:
-        parser.parse_known_args(argv)
+        args = parser.parse_args(argv)
     except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else 0
-    print("timesim: not implemented yet (tracked in the timesim issue)", file=sys.stderr)
-    return 1
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    try:
+        return _COMMANDS[args.command](args)
+    except ModelInputError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except FileExistsError as exc:
+        print(f"{PROG}: error: {exc} (a partial file from an earlier run: recover or delete it)", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # format errors from the log reader (LogFormatError is a ValueError)
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -30,7 +30,7 @@ from exudyn.itemInterface import NodeGenericODE2, ObjectGenericODE2
 
 from freqsolver.errors import ModelInputError
 
-__all__ = ["IntegratorSettings", "LinearTwin", "exudyn_version"]
+__all__ = ["IntegratorSettings", "LinearTwin", "MovingContactTwin", "exudyn_version"]
 
 
 def exudyn_version() -> str:
@@ -71,6 +71,16 @@ class IntegratorSettings:
             raise ModelInputError("spectral_radius", self.spectral_radius, "must be in [0, 1]")
 
 
+def _debug_stats(ss) -> None:
+    """TIMESIM_EXUDYN_STATS=1 prints Exudyn's timer and Newton statistics (profiling aid)."""
+    import os
+
+    if os.environ.get("TIMESIM_EXUDYN_STATS"):
+        ss.show.statistics = True
+        ss.show.computationTime = True
+        ss.timeIntegration.verboseMode = 1
+
+
 def _container(A: sps.spmatrix) -> "exu.MatrixContainer":
     c = exu.MatrixContainer()
     A = sps.csr_matrix(A)
@@ -108,7 +118,7 @@ class LinearTwin:
         B = sps.csr_matrix(B)
         excited = np.unique(B.nonzero()[0])
         observe = np.asarray(observe, dtype=int)
-        first = list(dict.fromkeys(list(observe) + [int(i) for i in excited]))
+        first = list(dict.fromkeys([int(i) for i in observe] + [int(i) for i in excited]))
         rest = [i for i in range(n) if i not in set(first)]
         perm = np.array(first + rest)  # new index -> old index
         self.n, self.n_obs_node = n, len(first)
@@ -148,75 +158,91 @@ class LinearTwin:
         # inputs act only on the observation node: a small matrix-free object carries them
         self._f_in = np.zeros(len(first))
         self._obj_in = mbs.AddObject(ObjectGenericODE2(nodeNumbers=[self._node_obs], forceVector=list(self._f_in)))
-        self._u_source: Callable | None = None
         self._u = np.zeros(B.shape[1])
-        self._record: Callable | None = None
-        self._k = 0
         OV = exu.OutputVariableType
         self._ov = (OV.Coordinates, OV.Coordinates_t, OV.Coordinates_tt)
 
     # -- run -----------------------------------------------------------------
-    def run(self, n_steps: int, inputs: Callable[[int], np.ndarray], on_step: Callable | None = None,
-            block: int = 1000, on_block: Callable | None = None) -> None:
+    def run(self, n_steps: int, inputs: Callable, on_block: Callable, *, block: int = 1000,
+            record_from: int = 1, record_every: int = 1) -> None:
         """Integrate ``n_steps`` steps of ``dt`` from t = 0 (state: ``q0`` at rest).
 
         Parameters
         ----------
         n_steps : int
-            Number of steps.
+            Number of steps; step k ends at ``t_k = k dt``.
         inputs : callable
-            ``inputs(k0, k1) -> ndarray (m, k1 - k0)``: the inputs at step
-            times ``t_k = k dt`` for k0 <= k < k1 (called block-wise, ahead of
-            the integration).
-        block : int
-            Steps per recorded block.
+            ``inputs(k0, k1) -> ndarray (m, k1 - k0)``: the inputs at
+            ``t_k`` for k0 <= k < k1 (called block-wise, ahead of the integration).
         on_block : callable
-            ``on_block(k0, q, qt, qtt, u)`` with arrays of shape
-            ``(len(observe), nb)`` (disp, vel, acc of the observed
-            coordinates at steps k0+1 .. k0+nb) and ``u`` (m, nb) the inputs
-            applied at those steps.
+            ``on_block(ks, q, qt, qtt, u)``: ``ks`` (nb,) the recorded step
+            indices, then disp, vel, acc of the observed coordinates, each
+            ``(len(observe), nb)``, and the inputs ``u`` (m, nb) at those steps.
+        block : int
+            Recorded samples per block (and input steps per fetch).
+        record_from, record_every : int
+            Record steps ``record_from + i * record_every`` only: reading the
+            state costs more than the step itself, so steps that are not
+            logged are not read.
         """
         s = self.settings
         dt = s.dt
+        inv_dt = 1.0 / dt
         mbs = self.mbs
-        buf = np.empty((3, len(self.observe), block))
+        no = len(self.observe)
+        buf = np.empty((3, no, block))
         ubuf = np.empty((len(self._u), block))
-        state = {"k": 0, "u": None, "u0": 1}
+        kbuf = np.empty(block, dtype=np.int64)
+        state = {"u": None, "u0": 1, "j": 0}
 
         def fetch(k):
-            # inputs for steps k .. k+block-1 (1-based step index k is at t = k dt)
             state["u"] = np.asarray(inputs(k, k + block), dtype=float)
             state["u0"] = k
 
         fetch(1)
         obs_node = self._node_obs
-        B = self._B_obs
+        B = np.ascontiguousarray(self._B_obs)
         obj_in = self._obj_in
-        ov = self._ov
+        OVq, OVv, OVa = self._ov
         pos = self._obs_pos
+        contiguous = np.array_equal(pos, np.arange(no))
+        set_param = mbs.SetObjectParameter
+        get_out = mbs.GetNodeOutput
+
+        def flush():
+            nb = state["j"]
+            if nb:
+                on_block(kbuf[:nb].copy(), buf[0, :, :nb].copy(), buf[1, :, :nb].copy(), buf[2, :, :nb].copy(),
+                         ubuf[:, :nb].copy())
+            state["j"] = 0
 
         def pre(mbs_, t):
-            k = int(round(t / dt))  # t is the end-of-step time t_(n+1)
+            k = int(t * inv_dt + 0.5)  # t is the end-of-step time t_(n+1)
             i = k - state["u0"]
             if i >= block:
                 fetch(k)
                 i = 0
-            u = state["u"][:, i]
-            mbs_.SetObjectParameter(obj_in, "forceVector", B @ u)
+            set_param(obj_in, "forceVector", B.dot(state["u"][:, i]))
             return True
 
         def post(mbs_, t):
-            k = int(round(t / dt))
-            if k < 1:  # Exudyn also calls it for the initial state
-                return True
-            j = (k - 1) % block
-            for a in range(3):
-                buf[a, :, j] = np.asarray(mbs_.GetNodeOutput(obs_node, ov[a]))[pos]
+            k = int(t * inv_dt + 0.5)
+            if k < record_from or (k - record_from) % record_every:
+                return True  # also skips Exudyn's call for the initial state (k = 0)
+            j = state["j"]
+            if contiguous:
+                buf[0, :, j] = get_out(obs_node, OVq)[:no]
+                buf[1, :, j] = get_out(obs_node, OVv)[:no]
+                buf[2, :, j] = get_out(obs_node, OVa)[:no]
+            else:
+                buf[0, :, j] = np.asarray(get_out(obs_node, OVq))[pos]
+                buf[1, :, j] = np.asarray(get_out(obs_node, OVv))[pos]
+                buf[2, :, j] = np.asarray(get_out(obs_node, OVa))[pos]
             ubuf[:, j] = state["u"][:, k - state["u0"]]
-            if j == block - 1 or k == n_steps:
-                nb = j + 1
-                if on_block is not None:
-                    on_block(k - nb, buf[0, :, :nb].copy(), buf[1, :, :nb].copy(), buf[2, :, :nb].copy(), ubuf[:, :nb].copy())
+            kbuf[j] = k
+            state["j"] = j + 1
+            if j + 1 == block:
+                flush()
             return True
 
         mbs.SetPreStepUserFunction(pre)
@@ -244,3 +270,225 @@ class LinearTwin:
         ok = mbs.SolveDynamic(ss, autoAssemble=False)
         if ok is False:
             raise RuntimeError("Exudyn's dynamic solver failed")
+        flush()
+
+
+def _dummy_jacobian(mbs, t, item, q, q_t, fODE2, fODE2_t):
+    """A one-triplet user Jacobian: with it Exudyn adds K and D itself instead of
+    differentiating the object numerically (dense, ~10 ms per update here)."""
+    c = exu.MatrixContainer()
+    c.SetWithSparseMatrix(_TINY, 1, 1, useDenseMatrix=False)
+    return c
+
+
+_TINY = np.array([[0, 0, 1e-300]])  # triplets must not be zero
+
+
+class MovingContactTwin:
+    """Vehicle on a ring track with moving contact points, integrated by Exudyn.
+
+    Three nodes (vehicle, rail, supports) carry one linear ``ObjectGenericODE2``
+    (track and vehicle without contact) and a second one on the vehicle and
+    rail nodes holding the four contact springs: its sparse stiffness matrix
+    ``sum_j kh d_j d_j^T`` (``d_j``: the Hermite shape functions of the
+    element under wheel j on the rail coordinates, -1 on the wheel) and its
+    load ``-kh r_j d_j`` are rewritten before every step for the wheels'
+    positions at the end of the step. The residual is then evaluated in C++;
+    modified Newton keeps a factorisation while it converges and refactorises
+    when the wheels have moved enough for the contraction to drop.
+
+    Parameters
+    ----------
+    M, C, K : scipy.sparse matrix, shape (n, n)
+        Vehicle and ring track without contact springs, coordinates ordered
+        vehicle (10), rail, supports (:mod:`timesim.assembly`).
+    F0 : ndarray, shape (n,)
+        Gravity [N].
+    n_rail : int
+        Number of rail coordinates (they follow the 10 vehicle coordinates).
+    wheel_dofs : sequence of int
+        Vehicle coordinate of each wheel.
+    contact : callable
+        ``contact(t) -> (dofs (nw, 4), g (nw, 4), g1 (nw, 4), g2 (nw, 4))``:
+        the rail coordinates (indices into q) of the element under each wheel
+        at time t and the Hermite weights of deflection, slope and curvature.
+    kh : float
+        Contact stiffness [N/m].
+    q0 : ndarray, shape (n,)
+        Initial coordinates (static equilibrium with the wheels at t = 0).
+    settings : IntegratorSettings
+    speed : float
+        Speed of the contact points along the rail [m/s] (for the total
+        time derivatives of the rail deflection under the wheels).
+    """
+
+    def __init__(self, M, C, K, F0, n_rail, wheel_dofs, contact, kh, q0, settings: IntegratorSettings, speed: float = 0.0):
+        n = M.shape[0]
+        self.speed = float(speed)
+        self.n, self.n_rail = n, n_rail
+        self.settings = settings
+        self.kh = float(kh)
+        self.contact = contact
+        self.wheel_dofs = np.asarray(wheel_dofs, dtype=int)
+        self.q0 = np.asarray(q0, dtype=float)
+        SC = exu.SystemContainer()
+        mbs = SC.AddSystem()
+        self._SC, self.mbs = SC, mbs
+        sizes = [10, n_rail, n - 10 - n_rail]
+        starts = [0, 10, 10 + n_rail]
+        self._nodes = [mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0] * sz, initialCoordinates=list(self.q0[a:a + sz]),
+                                                   initialCoordinates_t=[0.0] * sz, numberOfODE2Coordinates=sz))
+                       for a, sz in zip(starts, sizes)]
+        mbs.AddObject(ObjectGenericODE2(nodeNumbers=self._nodes, massMatrix=_container(M), stiffnessMatrix=_container(K),
+                                        dampingMatrix=_container(C), forceVector=list(np.asarray(F0, float)),
+                                        jacobianUserFunction=_dummy_jacobian))
+        self._nc = 10 + n_rail  # coordinates of the contact object (vehicle + rail nodes)
+        nw = self.wheel_dofs.size
+        self._idx = np.zeros((nw, 5), dtype=int)
+        self._idx[:, 4] = self.wheel_dofs
+        self._d = -np.ones((nw, 5))
+        empty = exu.MatrixContainer()
+        empty.SetWithSparseMatrix(np.zeros((0, 3)), self._nc, self._nc, useDenseMatrix=False)
+        Kc, Fc = self._contact_matrices(0.0, np.zeros(len(self.wheel_dofs)))
+        self._obj_c = mbs.AddObject(ObjectGenericODE2(nodeNumbers=self._nodes[:2], massMatrix=empty, dampingMatrix=empty,
+                                                      stiffnessMatrix=Kc, forceVector=list(Fc),
+                                                      jacobianUserFunction=_dummy_jacobian))
+
+    def _contact_matrices(self, t: float, r: np.ndarray):
+        dofs, g, _, _ = self.contact(t)
+        nw = dofs.shape[0]
+        idx = self._idx
+        idx[:, :4] = dofs
+        d = self._d
+        d[:, :4] = g
+        blk = self.kh * (d[:, :, None] * d[:, None, :])  # (nw, 5, 5)
+        nz = blk != 0.0  # triplets must not hold zeros (a wheel exactly on a node)
+        trip = np.column_stack([self._rows_of(idx)[nz], self._cols_of(idx)[nz], blk[nz]])
+        Kc = exu.MatrixContainer()
+        Kc.SetWithSparseMatrix(trip, self._nc, self._nc, useDenseMatrix=False)
+        F = np.zeros(self._nc)
+        np.add.at(F, idx.ravel(), (-self.kh * r[:, None] * d).ravel())  # the bump pushes wheel up, rail down
+        return Kc, F
+
+    @staticmethod
+    def _rows_of(idx):
+        return np.broadcast_to(idx[:, :, None], idx.shape + (idx.shape[1],))
+
+    @staticmethod
+    def _cols_of(idx):
+        return np.broadcast_to(idx[:, None, :], (idx.shape[0], idx.shape[1], idx.shape[1]))
+
+    def run(self, n_steps: int, inputs: Callable, on_block: Callable, *, block: int = 1000,
+            record_from: int = 1, record_every: int = 1) -> None:
+        """Integrate and record; see :meth:`LinearTwin.run` (same arguments).
+
+        ``on_block(ks, q_vehicle, qt_vehicle, qtt_vehicle, rail)`` receives the
+        vehicle coordinates (10, nb) and ``rail``, a dict with the rail
+        deflection ``w`` and its total time derivatives ``w_t``, ``w_tt``
+        along each contact point (nw, nb), the contact forces ``f`` (nw, nb)
+        [N, total, compression positive] and the inputs ``u`` (nw, nb).
+        """
+        s = self.settings
+        dt = s.dt
+        inv_dt = 1.0 / dt
+        mbs = self.mbs
+        kh = self.kh
+        wd = self.wheel_dofs
+        nw = wd.size
+        V = self.speed
+        state = {"u": None, "u0": 1, "j": 0}
+        bufv = np.empty((3, 10, block))
+        bufr = {key: np.empty((nw, block)) for key in ("w", "w_t", "w_tt", "f", "u")}
+        kbuf = np.empty(block, dtype=np.int64)
+
+        def fetch(k):
+            state["u"] = np.asarray(inputs(k, k + block), dtype=float)
+            state["u0"] = k
+
+        fetch(1)
+
+        def u_at(k):
+            i = k - state["u0"]
+            if i >= block:
+                fetch(k)
+                i = 0
+            return state["u"][:, i]
+
+        obj_c = self._obj_c
+        set_param = mbs.SetObjectParameter
+
+        def pre(mbs_, t):
+            k = int(t * inv_dt + 0.5)  # end-of-step time
+            Kc, F = self._contact_matrices(t, u_at(k))
+            set_param(obj_c, "stiffnessMatrix", Kc)
+            set_param(obj_c, "forceVector", F)
+            return True
+
+        OV = exu.OutputVariableType
+        nv, nr = self._nodes[0], self._nodes[1]
+        get_out = mbs.GetNodeOutput
+        rows = np.arange(nw)[:, None]
+
+        def flush():
+            nb = state["j"]
+            if nb:
+                on_block(kbuf[:nb].copy(), bufv[0, :, :nb].copy(), bufv[1, :, :nb].copy(), bufv[2, :, :nb].copy(),
+                         {key: val[:, :nb].copy() for key, val in bufr.items()})
+            state["j"] = 0
+
+        def post(mbs_, t):
+            k = int(t * inv_dt + 0.5)
+            if k < record_from or (k - record_from) % record_every:
+                return True
+            j = state["j"]
+            qv = get_out(nv, OV.Coordinates)
+            bufv[0, :, j] = qv
+            bufv[1, :, j] = get_out(nv, OV.Coordinates_t)
+            bufv[2, :, j] = get_out(nv, OV.Coordinates_tt)
+            dofs, g, g1, g2 = self.contact(t)
+            loc = dofs - 10
+            qr = np.asarray(get_out(nr, OV.Coordinates))[loc]
+            qrt = np.asarray(get_out(nr, OV.Coordinates_t))[loc]
+            qrtt = np.asarray(get_out(nr, OV.Coordinates_tt))[loc]
+            w = (g * qr).sum(1)
+            # total derivatives along the contact point moving at V
+            bufr["w"][:, j] = w
+            bufr["w_t"][:, j] = (g * qrt).sum(1) + V * (g1 * qr).sum(1)
+            bufr["w_tt"][:, j] = (g * qrtt).sum(1) + 2 * V * (g1 * qrt).sum(1) + V * V * (g2 * qr).sum(1)
+            r = u_at(k)
+            bufr["f"][:, j] = kh * (w + r - qv[wd])
+            bufr["u"][:, j] = r
+            kbuf[j] = k
+            state["j"] = j + 1
+            if j + 1 == block:
+                flush()
+            return True
+
+        del rows
+        mbs.SetPreStepUserFunction(pre)
+        mbs.SetPostStepUserFunction(post)
+        mbs.Assemble()
+        ss = exu.SimulationSettings()
+        ti = ss.timeIntegration
+        ti.numberOfSteps = int(n_steps)
+        ti.endTime = n_steps * dt
+        ti.adaptiveStep = False
+        ti.verboseMode = 0
+        ti.newton.useModifiedNewton = True
+        ti.newton.absoluteTolerance = s.newton_abs_tol
+        ti.generalizedAlpha.computeInitialAccelerations = True
+        if s.scheme == "newmark":
+            ti.generalizedAlpha.useNewmark = True
+            ti.generalizedAlpha.newmarkBeta = 0.25
+            ti.generalizedAlpha.newmarkGamma = 0.5
+        else:
+            ti.generalizedAlpha.spectralRadius = s.spectral_radius
+        ss.solution.file.write = False
+        ss.solution.sensors.active = False
+        ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
+        ss.linearSolver.reuseAnalyzedPattern = True
+        _debug_stats(ss)
+        ok = mbs.SolveDynamic(ss, autoAssemble=False)
+        if ok is False:
+            raise RuntimeError("Exudyn's dynamic solver failed")
+        flush()

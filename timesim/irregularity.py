@@ -88,6 +88,8 @@ _TAYLOR_TOL = 2.0**-53
 _TAYLOR_MAX_TERMS = 60
 # Elements per block of the direct harmonic sum (positions x lines).
 _DIRECT_BLOCK = 1 << 21
+# Positions per block of the Taylor evaluation (keeps temporaries in cache).
+_TAYLOR_BLOCK = 1 << 16
 # Relative tolerance when deciding whether a band edge lies on a line.
 _EDGE_RTOL = 1e-9
 
@@ -180,10 +182,11 @@ class Profile:
     length: float
 
     def __post_init__(self):
-        values = np.asarray(self.values, dtype=float)
-        k = np.asarray(self.k, dtype=np.int64)
-        coef = np.asarray(self.coef, dtype=complex)
-        S = np.asarray(self.S, dtype=float)
+        # private read-only copies: the profile is immutable and never freezes a caller's array
+        values = np.array(self.values, dtype=float)
+        k = np.array(self.k, dtype=np.int64)
+        coef = np.array(self.coef, dtype=complex)
+        S = np.array(self.S, dtype=float)
         n = values.size
         if values.ndim != 1 or n < 3:
             raise ModelInputError("values", values.shape, "a 1-D array of at least 3 grid values")
@@ -335,33 +338,38 @@ class Profile:
         fmax = float(np.max(np.abs(f)))
         nterms = {q: self._taylor_terms(q, fmax) for q in orders}
         smax = max(q + nterms[q] - 1 for q in orders)
-        out = {q: np.zeros(idx.size) for q in orders}
-        X0 = self._spectrum_array(0)
-        iWdx = 1j * self.Omega * self.dx
-        fp = np.ones(idx.size)  # f^p / p!, built as p rises
-        powers = [fp]
+        # G[s] = dx^s r^(s) on the grid, s = 0 .. smax (exact: the lines' multipliers (i Omega dx)^s)
+        G = np.empty((smax + 1, self.n))
         for s in range(smax + 1):
-            X = X0.copy()
-            if s:
-                X[self.k] *= iWdx**s
-            G = sfft.irfft(X, n=self.n)  # dx^s r^(s) on the grid
-            Gi = G[idx]
-            for q in orders:
-                p = s - q
-                if 0 <= p < nterms[q]:
-                    while len(powers) <= p:
-                        powers.append(powers[-1] * f / len(powers))
-                    out[q] += Gi if p == 0 else powers[p] * Gi
-        return [out[q] / self.dx**q for q in orders]
+            G[s] = sfft.irfft(self._spectrum_array(s), n=self.n)
+        out = [np.empty(idx.size) for _ in orders]
+        for a in range(0, idx.size, _TAYLOR_BLOCK):
+            ii = idx[a:a + _TAYLOR_BLOCK]
+            ff = f[a:a + _TAYLOR_BLOCK]
+            for o, q in zip(out, orders):
+                P = nterms[q]
+                acc = G[q + P - 1].take(ii)  # Horner: sum_p f^p/p! G[q+p]
+                for p in range(P - 2, -1, -1):
+                    acc *= ff
+                    acc *= 1.0 / (p + 1)
+                    acc += G[q + p].take(ii)
+                o[a:a + _TAYLOR_BLOCK] = acc
+        return [o / self.dx**q for o, q in zip(out, orders)]
 
     def _direct(self, x: np.ndarray, orders: tuple[int, ...]) -> list[np.ndarray]:
+        # phase = Omega_k (x - x0) = 2 pi ((k m) mod n)/n + Omega_k f dx with x = x0 + (m + f) dx:
+        # the integer part is reduced exactly, so phases stay below 2 pi + pi/2 whatever x is.
+        u = (x - self.x0) / self.dx
+        m = np.rint(u)
+        h = (u - m) * self.dx
+        mm = np.mod(m, self.n).astype(np.int64)
         W = self.Omega
-        xr = np.mod(x - self.x0, self.period)  # periodic: keeps phases small
         out = [np.empty(x.size) for _ in orders]
         cq = [self.coef * (1j * W) ** q for q in orders]
         step = max(1, _DIRECT_BLOCK // W.size)
         for a in range(0, x.size, step):
-            E = np.exp(1j * np.outer(xr[a:a + step], W))
+            km = np.mod(np.outer(mm[a:a + step], self.k), self.n)
+            E = np.exp(1j * ((2 * math.pi / self.n) * km + np.outer(h[a:a + step], W)))
             for o, c in zip(out, cq):
                 o[a:a + step] = (E @ c).real
         return out
@@ -633,8 +641,8 @@ def profile_for_run(spectrum: Callable, speed: float, duration: float, dt: float
     if f_top > 0.5 / h * (1 + 1e-12):
         raise ModelInputError("dt", dt, f"the synthesised band reaches {f_top:.6g} Hz (f2 x margin) but the time grid's "
                                         f"Nyquist is 1/(2 dt) = {0.5 / h:.6g} Hz; reduce dt, f2 or margin")
-    if isinstance(pad, bool) or not isinstance(pad, (int, float)) or not (math.isfinite(pad) and pad >= 0):
-        raise ModelInputError("pad", pad, "a finite length >= 0 [m]")
+    if pad != 0:
+        pad = _finite_positive("pad", pad, "a finite length >= 0 [m]")
     dx_max = math.pi / (2 * band[1])
     q = max(1, math.ceil(v * h / dx_max * (1 - 1e-12)))
     dx = v * h / q

@@ -1,0 +1,1379 @@
+"""The ``railvib-signals/1`` MCAP log: write, read and recover sampled signals.
+
+This is the only module of the project that imports ``mcap`` and ``protobuf``.
+The format it writes is specified in ``docs/mcap-format.md``; any MCAP reader
+can open the files. In brief:
+
+- one topic per channel, ``signals/<channel>`` (channel names from
+  :mod:`freqsolver.channels`), protobuf messages ``railvib.SignalBlock``
+  (``int64 t0_ns = 1; int64 dt_ns = 2; repeated double values = 3;``), each a
+  block of consecutive samples, with ``log_time = publish_time = t0_ns``; the
+  schema (a ``FileDescriptorSet``) is embedded in the file;
+- a metadata record ``run`` before the first message and ``run_end`` after the
+  last one (a file without ``run_end`` is partial);
+- optional JSON preview topics ``preview/<group>``, one message per preview
+  sample, for Foxglove's Plot panel (plotting only, never for analysis);
+- the writer writes ``<path>.part`` and renames it to ``<path>`` only after a
+  successful :meth:`SignalLogWriter.close`; :func:`recover` rebuilds an indexed
+  file from the complete chunks of a ``.part`` left by a killed run.
+
+Times are integer nanoseconds of simulated time and are computed with exact
+integer arithmetic: sample k of a block is at ``t0_ns + k * dt_ns``.
+
+>>> with SignalLogWriter("run.mcap", ["carbody.bounce.acc"], {"mode": "fixed"}) as w:  # doctest: +SKIP
+...     w.write_blocks(0, 500_000, {"carbody.bounce.acc": acc_block})
+>>> log = read_log("run.mcap")  # doctest: +SKIP
+>>> log.signal("carbody.bounce.acc").values  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import json
+import operator
+import os
+import struct
+import tempfile
+import zlib
+from collections import Counter
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from decimal import Decimal
+from pathlib import Path
+from types import MappingProxyType
+from typing import Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.message import DecodeError
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema, Statistics
+from mcap.stream_reader import CRCValidationError
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+from freqsolver import channels as vocab
+
+try:  # both come with mcap; a file needing a missing one fails with a clear LogFormatError
+    import zstandard
+except ImportError:  # pragma: no cover
+    zstandard = None
+try:
+    import lz4.frame
+except ImportError:  # pragma: no cover
+    lz4 = None
+
+__all__ = [
+    "FORMAT", "SCHEMA_NAME", "SIGNAL_PREFIX", "PREVIEW_PREFIX", "RUN_RECORD", "END_RECORD",
+    "DEFAULT_CHUNK_SIZE", "LogFormatError", "SignalLogWriter", "Signal", "SignalLog",
+    "RecoveryReport", "read_log", "recover", "seconds_to_ns", "signal_block_class",
+    "signal_block_schema", "encode_block",
+]
+
+FORMAT = "railvib-signals/1"
+"""Value of the ``format`` key of the ``run`` record; readers reject other major versions."""
+SCHEMA_NAME = "railvib.SignalBlock"
+"""Protobuf full name of the signal block message (MCAP schema name)."""
+SIGNAL_PREFIX = "signals/"
+"""Topic prefix of the signal channels: ``signals/<channel>``."""
+PREVIEW_PREFIX = "preview/"
+"""Topic prefix of the JSON preview topics: ``preview/<group>``."""
+RUN_RECORD = "run"
+"""Name of the metadata record written before the first message."""
+END_RECORD = "run_end"
+"""Name of the metadata record written after the last message."""
+DEFAULT_CHUNK_SIZE = 256 * 1024
+"""Uncompressed chunk size [bytes]. At 30 channels x 2 kHz x 8 B = 480 kB/s a
+chunk holds ~0.55 s of signal, which is what a killed run loses at most."""
+
+_PROTO_FILE = "railvib/signal_block.proto"
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_RESERVED_END = {"status", "wall_end", "format"}
+_MAX_NS = 2**63 - 1
+_LIBRARY = f"railvib timesim.mcaplog ({FORMAT}); {LIBRARY_IDENTIFIER}"
+
+
+class LogFormatError(ValueError):
+    """A file is not a valid ``railvib-signals/1`` log, or is corrupted.
+
+    The message names the file. The underlying ``mcap``/protobuf exception, if
+    any, is chained as ``__cause__``.
+    """
+
+
+# --------------------------------------------------------------------------- schema
+
+
+@functools.cache
+def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    F = descriptor_pb2.FieldDescriptorProto
+    fdp = descriptor_pb2.FileDescriptorProto(name=_PROTO_FILE, package="railvib", syntax="proto3")
+    msg = fdp.message_type.add(name="SignalBlock")
+    msg.field.add(name="t0_ns", number=1, type=F.TYPE_INT64, label=F.LABEL_OPTIONAL, json_name="t0Ns")
+    msg.field.add(name="dt_ns", number=2, type=F.TYPE_INT64, label=F.LABEL_OPTIONAL, json_name="dtNs")
+    msg.field.add(name="values", number=3, type=F.TYPE_DOUBLE, label=F.LABEL_REPEATED, json_name="values")
+    return fdp
+
+
+def signal_block_schema() -> bytes:
+    """The serialized ``FileDescriptorSet`` embedded as the MCAP schema of the signal topics.
+
+    Built at run time from a descriptor (no ``protoc``); equivalent to the
+    proto3 source::
+
+        syntax = "proto3";
+        package railvib;
+        message SignalBlock {
+          int64 t0_ns = 1;           // simulated time of values[0] [ns]
+          int64 dt_ns = 2;           // sample period [ns]
+          repeated double values = 3; // packed
+        }
+
+    Returns
+    -------
+    bytes
+        ``google.protobuf.FileDescriptorSet`` with the single file
+        ``railvib/signal_block.proto``.
+    """
+    fds = descriptor_pb2.FileDescriptorSet()
+    fds.file.add().CopyFrom(_file_descriptor())
+    return fds.SerializeToString(deterministic=True)
+
+
+@functools.cache
+def signal_block_class() -> type:
+    """The protobuf message class ``railvib.SignalBlock``, built from :func:`signal_block_schema`.
+
+    Lives in a private descriptor pool, so it never clashes with another
+    definition of the same name in the default pool.
+
+    Returns
+    -------
+    type
+        A ``google.protobuf.message.Message`` subclass with fields ``t0_ns``,
+        ``dt_ns`` [ns] and ``values``.
+    """
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(_file_descriptor())
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(SCHEMA_NAME))
+
+
+def _varint(n: int) -> bytes:
+    n &= 0xFFFF_FFFF_FFFF_FFFF  # int64 -> two's complement, as protobuf does
+    out = bytearray()
+    while n > 0x7F:
+        out.append((n & 0x7F) | 0x80)
+        n >>= 7
+    out.append(n)
+    return bytes(out)
+
+
+def encode_block(t0_ns: int, dt_ns: int, values: np.ndarray) -> bytes:
+    """Serialize one ``railvib.SignalBlock`` in protobuf wire format.
+
+    Byte-identical to ``signal_block_class()(t0_ns=..., dt_ns=..., values=...).SerializeToString()``
+    (proto3: zero scalars and an empty array are omitted; ``values`` is packed),
+    but about 10x faster because the packed doubles are copied as one buffer.
+
+    Parameters
+    ----------
+    t0_ns : int
+        Simulated time of ``values[0]`` [ns].
+    dt_ns : int
+        Sample period [ns].
+    values : ndarray of float64, shape (n,)
+        The samples.
+
+    Returns
+    -------
+    bytes
+        The serialized message.
+    """
+    payload = np.ascontiguousarray(values, dtype="<f8").tobytes()
+    parts = []
+    if t0_ns:
+        parts += [b"\x08", _varint(t0_ns)]
+    if dt_ns:
+        parts += [b"\x10", _varint(dt_ns)]
+    if payload:
+        parts += [b"\x1a", _varint(len(payload)), payload]
+    return b"".join(parts)
+
+
+def seconds_to_ns(t_s: float) -> int:
+    """Convert a time in seconds to integer nanoseconds, exactly as written in decimal.
+
+    ``int(t * 1e9)`` truncates (``int(0.0157 * 1e9) == 15699999``); this rounds the
+    shortest decimal representation of the float, so ``seconds_to_ns(0.0157) == 15700000``
+    and ``seconds_to_ns(2e-4) == 200000``. A time with sub-nanosecond digits is
+    rounded to the nearest ns (half to even), e.g. 1/3 ms -> 333333.
+
+    Parameters
+    ----------
+    t_s : float
+        Time or period [s].
+
+    Returns
+    -------
+    int
+        The time [ns].
+    """
+    return int((Decimal(repr(float(t_s))) * 10**9).to_integral_value())
+
+
+# --------------------------------------------------------------------------- writer
+
+
+def _check_channel(name: object) -> str:
+    if not isinstance(name, str):
+        raise ValueError(f"channel name must be a str, got {name!r}")
+    if name in vocab.ALL_CHANNELS:
+        return name
+    try:
+        base, quantity = vocab.parse(name)
+    except ValueError:
+        raise ValueError(
+            f"unknown channel {name!r}: not in the railvib channel vocabulary "
+            f"(freqsolver.channels.ALL_CHANNELS, e.g. 'carbody.bounce.acc', 'contact1.force', "
+            f"'rail2.disp')") from None
+    raise ValueError(f"channel {name!r} is not in canonical form: write {base + '.' + quantity!r}")
+
+
+def _check_str_mapping(what: str, mapping: Mapping[str, str] | None) -> dict[str, str]:
+    if mapping is None:
+        return {}
+    out = {}
+    for k, v in mapping.items():
+        if not isinstance(k, str) or not k:
+            raise ValueError(f"{what}: keys must be non-empty str, got {k!r}")
+        if not isinstance(v, str):
+            raise ValueError(f"{what}[{k!r}] = {v!r}: MCAP metadata values must be str "
+                             f"(format numbers yourself, e.g. repr(x))")
+        out[k] = v
+    return out
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
+
+
+def _json_number(x: float) -> str:
+    return repr(x) if np.isfinite(x) else "null"
+
+
+def _nest(names: Sequence[str]) -> dict:
+    """Nested dict of the dotted names; leaves are the names' positions."""
+    root: dict = {}
+    for i, name in enumerate(names):
+        *heads, leaf = name.split(".")
+        d = root
+        for h in heads:
+            d = d.setdefault(h, {})
+        d[leaf] = i
+    return root
+
+
+def _preview_template(names: Sequence[str]) -> tuple[str, list[int]]:
+    """``%``-format template of one preview message and the order its leaves are filled in."""
+    order: list[int] = []
+
+    def emit(node: dict) -> str:
+        parts = []
+        for key, sub in node.items():
+            if isinstance(sub, dict):
+                parts.append(f"{json.dumps(key)}:{emit(sub)}")
+            else:
+                order.append(sub)
+                parts.append(f"{json.dumps(key)}:%s")
+        return "{" + ",".join(parts) + "}"
+
+    body = emit(_nest(names))
+    return '{"t":%s' + ("," + body[1:] if len(body) > 2 else "}"), order
+
+
+def _preview_schema(group: str, names: Sequence[str], units: Mapping[str, str], decimation: int) -> bytes:
+    def emit(node: dict, prefix: str) -> dict:
+        props = {}
+        for key, sub in node.items():
+            path = f"{prefix}{key}"
+            if isinstance(sub, dict):
+                props[key] = emit(sub, path + ".")
+            else:
+                props[key] = {"type": ["number", "null"],
+                              "description": f"{path} [{units[path]}]: mean of {decimation} consecutive "
+                                             f"samples; null if not finite"}
+        return {"type": "object", "properties": props}
+
+    schema = emit(_nest(names), "")
+    schema["properties"] = {"t": {"type": "number", "description": "simulated time of the window centre [s]"},
+                            **schema["properties"]}
+    schema = {"$schema": "https://json-schema.org/draft/2020-12/schema",
+              "title": f"railvib.Preview.{group}",
+              "description": f"Plotting preview of signal group {group!r} (not for analysis): "
+                             f"boxcar mean of every {decimation} samples.",
+              **schema, "required": ["t"]}
+    return json.dumps(schema, sort_keys=False).encode()
+
+
+class _RawSink:
+    """Unbuffered file sink: every write the MCAP writer makes reaches the OS at once,
+    so a killed process loses only the chunk still being assembled in memory."""
+
+    def __init__(self, f):
+        self._f = f
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        while view.nbytes:
+            view = view[self._f.write(view):]
+        return len(data)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def flush(self) -> None:
+        pass
+
+
+@dataclass
+class _ChanState:
+    name: str
+    id: int
+    group: str
+    dt_ns: int = 0
+    next_t0: int | None = None
+    samples: int = 0
+    blocks: int = 0
+    rem: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+
+class SignalLogWriter:
+    """Stream signal blocks into a ``railvib-signals/1`` MCAP file, atomically.
+
+    The file is written as ``<path>.part`` (created exclusively: an existing
+    ``.part`` from an earlier, killed run is never overwritten) and renamed to
+    ``path`` by :meth:`close`. Memory stays flat in the run duration: each block
+    goes into the current chunk, and a chunk is compressed and written as soon as
+    it exceeds ``chunk_size`` bytes.
+
+    Use it as a context manager, or call :meth:`close` (success) or
+    :meth:`abort` (failure) yourself in ``try``/``finally``. When the ``with``
+    block raises, :meth:`abort` runs: the data written so far are flushed as a
+    complete chunk into the ``.part`` file, which stays (readable with
+    :func:`read_log`, ``partial=True``, and repairable with :func:`recover`);
+    ``path`` is not created.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Final file name (conventionally ``*.mcap``). Replaced if it exists.
+    channels : sequence of str
+        Channel names in canonical form (``freqsolver.channels.ALL_CHANNELS``),
+        unique; one topic ``signals/<channel>`` each, in this order.
+    metadata : mapping of str to str
+        Contents of the ``run`` record (written before the first message). The
+        writer adds ``format = "railvib-signals/1"`` and, if absent,
+        ``wall_start`` (UTC ISO 8601). Values must be ``str``.
+    chunk_size : int, optional
+        Uncompressed chunk size [bytes] (default :data:`DEFAULT_CHUNK_SIZE`,
+        256 KiB). A killed run loses at most one chunk: ~0.55 s of data at
+        30 channels x 2 kHz.
+    compression : {"zstd", "lz4", "none"}, optional
+        Chunk compression (default ``"zstd"``).
+    preview_decimation : int, optional
+        If given (>= 1), also write the JSON preview topics ``preview/<group>``:
+        one message per ``preview_decimation`` samples holding the mean of those
+        samples of every channel of the group. Default: no preview.
+
+    Raises
+    ------
+    ValueError
+        For a channel outside the vocabulary, a duplicate channel, non-str
+        metadata, a bad option.
+    FileExistsError
+        If ``<path>.part`` exists.
+    """
+
+    def __init__(self, path, channels: Sequence[str], metadata: Mapping[str, str], *,
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str = "zstd",
+                 preview_decimation: int | None = None):
+        names = [_check_channel(c) for c in channels]
+        dup = [c for c, k in Counter(names).items() if k > 1]
+        if dup:
+            raise ValueError(f"duplicate channels: {dup}")
+        if not names:
+            raise ValueError("channels: need at least one channel")
+        run = _check_str_mapping("metadata", metadata)
+        if "format" in run and run["format"] != FORMAT:
+            raise ValueError(f"metadata['format'] is reserved (the writer sets {FORMAT!r}), got {run['format']!r}")
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression = {compression!r}: use one of {sorted(_COMPRESSION)}")
+        chunk_size = operator.index(chunk_size)
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size = {chunk_size}: need >= 1 byte")
+        if preview_decimation is not None:
+            preview_decimation = operator.index(preview_decimation)
+            if preview_decimation < 1:
+                raise ValueError(f"preview_decimation = {preview_decimation}: need >= 1 (or None: no preview)")
+        run = {**run, "format": FORMAT}
+        run.setdefault("wall_start", _now())
+
+        self._path = Path(path)
+        self._part = self._path.with_name(self._path.name + ".part")
+        self._decimation = preview_decimation
+        self._closed = False
+        self._finished = False
+        try:
+            self._file = open(self._part, "xb", buffering=0)
+        except FileExistsError:
+            raise FileExistsError(f"{self._part} exists: a partial log of an earlier run; rebuild it with "
+                                  f"recover() / `timesim recover`, or delete it") from None
+        try:
+            self._writer = Writer(_RawSink(self._file), chunk_size=chunk_size,
+                                  compression=_COMPRESSION[compression], enable_data_crcs=True)
+            self._writer.start(profile="", library=_LIBRARY)
+            self._writer.add_metadata(RUN_RECORD, run)
+            schema_id = self._writer.register_schema(SCHEMA_NAME, SchemaEncoding.Protobuf, signal_block_schema())
+            self._chans: dict[str, _ChanState] = {}
+            for name in names:
+                _, quantity = vocab.parse(name)
+                meta = {"channel": name, "unit": vocab.unit(name), "quantity": quantity,
+                        "group": vocab.group(name)}
+                cid = self._writer.register_channel(SIGNAL_PREFIX + name, MessageEncoding.Protobuf,
+                                                    schema_id, meta)
+                self._chans[name] = _ChanState(name, cid, vocab.group(name))
+            self._previews: dict[str, tuple[int, tuple[str, ...]]] = {}
+            self._templates: dict[tuple[str, ...], tuple[str, list[int]]] = {}
+            if preview_decimation is not None:
+                groups: dict[str, list[str]] = {}
+                for name in names:
+                    groups.setdefault(vocab.group(name), []).append(name)
+                units = {n: vocab.unit(n) for n in names}
+                for g, members in groups.items():
+                    sid = self._writer.register_schema(f"railvib.Preview.{g}", SchemaEncoding.JSONSchema,
+                                                       _preview_schema(g, members, units, preview_decimation))
+                    meta = {"group": g, "decimation": str(preview_decimation), "method": "mean",
+                            "channels": ",".join(members), "purpose": "plotting preview, not for analysis"}
+                    cid = self._writer.register_channel(PREVIEW_PREFIX + g, MessageEncoding.JSON, sid, meta)
+                    self._previews[g] = (cid, tuple(members))
+        except BaseException:
+            self._file.close()
+            self._part.unlink(missing_ok=True)
+            raise
+
+    # -- properties
+    @property
+    def path(self) -> Path:
+        """Final file name (exists only after a successful :meth:`close`)."""
+        return self._path
+
+    @property
+    def part_path(self) -> Path:
+        """The ``<path>.part`` file being written."""
+        return self._part
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The declared channels, in topic order."""
+        return tuple(self._chans)
+
+    @property
+    def closed(self) -> bool:
+        """True after :meth:`close` or :meth:`abort`."""
+        return self._closed
+
+    def samples_written(self, channel: str) -> int:
+        """Number of samples written so far to a channel.
+
+        Parameters
+        ----------
+        channel : str
+            A declared channel.
+
+        Returns
+        -------
+        int
+            Sample count.
+        """
+        return self._chan(channel).samples
+
+    # -- writing
+    def _chan(self, channel: str) -> _ChanState:
+        try:
+            return self._chans[channel]
+        except KeyError:
+            _check_channel(channel)
+            raise ValueError(f"channel {channel!r} was not declared when the writer was created "
+                             f"(declared: {', '.join(self._chans)})") from None
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"{self._part}: the writer is closed")
+
+    @staticmethod
+    def _values(channel: str, values) -> np.ndarray:
+        v = np.asarray(values, dtype=np.float64)
+        if v.ndim != 1:
+            raise ValueError(f"{channel}: values must be 1-D, got shape {v.shape}")
+        return v
+
+    def _check_time(self, st: _ChanState, t0_ns, dt_ns, n: int) -> tuple[int, int]:
+        t0_ns, dt_ns = operator.index(t0_ns), operator.index(dt_ns)  # ints only: never int(t*1e9)
+        if dt_ns <= 0:
+            raise ValueError(f"{st.name}: dt_ns = {dt_ns}: the sample period must be > 0 ns")
+        if t0_ns < 0:
+            raise ValueError(f"{st.name}: t0_ns = {t0_ns}: MCAP log times are unsigned, need t0_ns >= 0")
+        if t0_ns + n * dt_ns > _MAX_NS:
+            raise ValueError(f"{st.name}: block end {t0_ns + n * dt_ns} ns exceeds int64")
+        if st.next_t0 is not None:
+            if dt_ns != st.dt_ns:
+                raise ValueError(f"{st.name}: dt_ns = {dt_ns} differs from this channel's sample period "
+                                 f"{st.dt_ns} ns (one period per channel)")
+            if t0_ns != st.next_t0:
+                k = (t0_ns - st.next_t0) / dt_ns
+                kind = ("non-monotonic/overlapping" if t0_ns < st.next_t0 else "gap")
+                raise ValueError(f"{st.name}: block time t0_ns = {t0_ns} is {kind}: the next block must start "
+                                 f"at {st.next_t0} ns (previous block end), {k:+g} samples off; "
+                                 f"blocks of a channel must be contiguous and in time order")
+        return t0_ns, dt_ns
+
+    def _emit(self, st: _ChanState, t0_ns: int, dt_ns: int, v: np.ndarray) -> None:
+        self._writer.add_message(st.id, log_time=t0_ns, data=encode_block(t0_ns, dt_ns, v),
+                                 publish_time=t0_ns, sequence=st.blocks & 0xFFFF_FFFF)
+        if st.next_t0 is None:
+            st.dt_ns = dt_ns
+        st.next_t0 = t0_ns + v.size * dt_ns
+        st.samples += v.size
+        st.blocks += 1
+
+    def _decimate(self, st: _ChanState, t0_ns: int, dt_ns: int, v: np.ndarray):
+        """Preview windows completed by this block: (stamps [ns], means)."""
+        d = self._decimation
+        start = t0_ns - st.rem.size * dt_ns
+        full = np.concatenate([st.rem, v]) if st.rem.size else v
+        m = full.size // d
+        means = full[:m * d].reshape(m, d).mean(axis=1)
+        st.rem = full[m * d:].copy()
+        stamps = start + np.arange(m, dtype=np.int64) * (d * dt_ns) + ((d - 1) * dt_ns) // 2
+        return stamps, means
+
+    def _write_preview(self, group: str, per_chan: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        cid, members = self._previews[group]
+        names = tuple(n for n in members if n in per_chan)
+        if not names:
+            return
+        stamps0 = per_chan[names[0]][0]
+        if all(np.array_equal(per_chan[n][0], stamps0) for n in names[1:]):
+            rows = [(stamps0, names, np.stack([per_chan[n][1] for n in names], axis=1))]
+        else:  # channels of the group on different time grids: one message per distinct stamp
+            by_t: dict[int, dict[str, float]] = {}
+            for n in names:
+                for t, x in zip(per_chan[n][0].tolist(), per_chan[n][1].tolist()):
+                    by_t.setdefault(t, {})[n] = x
+            rows = []
+            for t in sorted(by_t):
+                sub = tuple(n for n in names if n in by_t[t])
+                rows.append((np.array([t]), sub, np.array([[by_t[t][n] for n in sub]])))
+        for stamps, sub, vals in rows:
+            if sub not in self._templates:
+                self._templates[sub] = _preview_template(sub)
+            template, order = self._templates[sub]
+            vals = vals[:, order]
+            add = self._writer.add_message
+            seconds = (stamps / 1e9).tolist()
+            if np.isfinite(vals).all():  # %r of a finite float is a valid JSON number
+                template = template.replace("%s", "%r")
+                for t, t_s, row in zip(stamps.tolist(), seconds, vals.tolist()):
+                    add(cid, t, (template % (t_s, *row)).encode(), t)
+            else:  # NaN and +-inf are not JSON: null
+                for t, t_s, row in zip(stamps.tolist(), seconds, vals.tolist()):
+                    add(cid, t, (template % (repr(t_s), *map(_json_number, row))).encode(), t)
+
+    def write_block(self, channel: str, t0_ns: int, dt_ns: int, values) -> None:
+        """Append one block of consecutive samples to one channel.
+
+        Parameters
+        ----------
+        channel : str
+            A declared channel.
+        t0_ns : int
+            Simulated time of ``values[0]`` [ns], >= 0. Must equal the end of the
+            channel's previous block (``t0 + n*dt`` of that block): blocks are
+            contiguous and in time order. Integers only (use :func:`seconds_to_ns`
+            or ``k * dt_ns``, never ``int(t * 1e9)``).
+        dt_ns : int
+            Sample period [ns], > 0, the same for every block of the channel.
+        values : array_like, shape (n,)
+            Samples in the channel's SI unit; converted to float64. An empty block
+            writes nothing.
+
+        Raises
+        ------
+        ValueError
+            Unknown/undeclared channel, non-contiguous or non-monotonic time, a
+            changed period, a negative time, non-1-D values. Nothing is written then.
+        TypeError
+            If ``t0_ns`` or ``dt_ns`` is not an integer.
+        """
+        self.write_blocks(t0_ns, dt_ns, {channel: values})
+
+    def write_blocks(self, t0_ns: int, dt_ns: int, blocks: Mapping[str, object]) -> None:
+        """Append one block to each of several channels sharing a time base (the common case).
+
+        All blocks are checked before any is written, so a rejected call writes
+        nothing.
+
+        Parameters
+        ----------
+        t0_ns : int
+            Simulated time of the first sample of every block [ns] (see :meth:`write_block`).
+        dt_ns : int
+            Sample period [ns], > 0.
+        blocks : mapping of str to array_like, each shape (n,)
+            Channel -> samples; all blocks have the same length n.
+
+        Raises
+        ------
+        ValueError
+            As :meth:`write_block`, or for blocks of different lengths.
+        TypeError
+            If ``t0_ns`` or ``dt_ns`` is not an integer.
+        """
+        self._check_open()
+        items = []
+        n = None
+        for name, values in blocks.items():
+            st = self._chan(name)
+            v = self._values(name, values)
+            if n is None:
+                n = v.size
+            elif v.size != n:
+                raise ValueError(f"write_blocks: blocks of different lengths ({n} and {v.size} for {name}); "
+                                 f"use write_block per channel")
+            t0, dt = self._check_time(st, t0_ns, dt_ns, v.size)
+            items.append((st, v))
+        if not items or n == 0:
+            return
+        for st, v in items:
+            self._emit(st, t0, dt, v)
+        if self._decimation is not None:
+            groups: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+            for st, v in items:
+                groups.setdefault(st.group, {})[st.name] = self._decimate(st, t0, dt, v)
+            for g, per_chan in groups.items():
+                self._write_preview(g, per_chan)
+
+    # -- ending
+    def close(self, extra_end_metadata: Mapping[str, str] | None = None) -> Path:
+        """Finish the file and rename ``<path>.part`` to ``path``.
+
+        Writes the chunk in progress, then the ``run_end`` record (``status =
+        "complete"``, ``wall_end``, ``samples.<channel>`` for every channel, plus
+        ``extra_end_metadata``), the summary section with the indexes and the
+        footer; fsyncs, closes and ``os.replace``-s the file to ``path``. Calling
+        it again returns ``path``.
+
+        Parameters
+        ----------
+        extra_end_metadata : mapping of str to str, optional
+            More ``run_end`` entries (e.g. wall-clock statistics). May not
+            override ``status``, ``wall_end``, ``format`` or ``samples.*``.
+
+        Returns
+        -------
+        pathlib.Path
+            The final file name.
+        """
+        if self._closed:
+            if self._finished:
+                return self._path
+            raise RuntimeError(f"{self._part}: the writer was aborted; the final file was not created")
+        extra = _check_str_mapping("extra_end_metadata", extra_end_metadata)
+        bad = [k for k in extra if k in _RESERVED_END or k.startswith("samples.")]
+        if bad:
+            raise ValueError(f"extra_end_metadata: reserved keys {bad}")
+        end = {"status": "complete", "wall_end": _now(), "format": FORMAT,
+               **{f"samples.{n}": str(st.samples) for n, st in self._chans.items()}, **extra}
+        try:
+            self._writer.flush()  # finish the open chunk, so run_end follows every message
+            self._writer.add_metadata(END_RECORD, end)
+            self._writer.finish()
+            os.fsync(self._file.fileno())
+        except BaseException:
+            self._closed = True
+            self._file.close()
+            raise
+        self._closed = True
+        self._file.close()
+        os.replace(self._part, self._path)
+        self._finished = True
+        _fsync_dir(self._path.parent)
+        return self._path
+
+    def abort(self) -> Path:
+        """Stop writing and keep the partial ``.part`` file; ``path`` is not created.
+
+        The chunk in progress is written out first, so every block passed to
+        the writer is in a complete chunk; no ``run_end`` record and no footer
+        are written. Does nothing if already closed.
+
+        Returns
+        -------
+        pathlib.Path
+            The ``.part`` file (input for :func:`recover`).
+        """
+        if not self._closed:
+            self._closed = True
+            try:
+                self._writer.flush()
+            finally:
+                self._file.close()
+        return self._part
+
+    def __enter__(self) -> "SignalLogWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+# --------------------------------------------------------------------------- linear scan
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+_REC_HEAD = struct.Struct("<BQ")
+_MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+_PARSERS = {Opcode.HEADER: Header, Opcode.FOOTER: Footer, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel,
+            Opcode.CHUNK: Chunk, Opcode.METADATA: Metadata, Opcode.STATISTICS: Statistics,
+            Opcode.DATA_END: DataEnd}
+
+
+@dataclass
+class _Scan:
+    """What a linear pass over a file found (filled in by :func:`_records`).
+
+    ``select(channel) -> bool`` decides whether the messages of a channel are
+    yielded (they are counted either way).
+    """
+
+    path: Path
+    select: Callable[[Channel, Schema | None], bool] = lambda ch, schema: True
+    header: Header | None = None
+    footer: bool = False
+    statistics: Statistics | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    selected: dict[int, bool] = field(default_factory=dict)
+    metadata: list[Metadata] = field(default_factory=list)
+    message_counts: Counter = field(default_factory=Counter)
+    chunks: int = 0
+    stopped: str = ""  # why the scan ended before the footer ("" if it reached it)
+
+
+def _opname(op: int) -> str:
+    try:
+        return Opcode(op).name
+    except ValueError:
+        return f"opcode {op:#04x}"
+
+
+def _parse(op: int, body: bytes):
+    cls = _PARSERS.get(op)
+    if cls is None:
+        return None  # index records, attachments, unknown opcodes: not needed for a linear read
+    stream = ReadDataStream(io.BytesIO(body))
+    return cls.read(stream)  # trailing bytes (fields added by a later MCAP revision) are ignored
+
+
+def _decompress(chunk: Chunk) -> bytes:
+    if chunk.compression in ("zstd", "lz4") and {"zstd": zstandard, "lz4": lz4}[chunk.compression] is None:
+        raise LogFormatError(f"chunk compression {chunk.compression!r} needs a package that is not installed")
+    if chunk.compression == "zstd":
+        return zstandard.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+    if chunk.compression == "lz4":
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression == "":
+        return chunk.data
+    raise LogFormatError(f"unsupported chunk compression {chunk.compression!r}")
+
+
+def _chunk_records(scan: _Scan, chunk: Chunk, validate_crcs: bool) -> list:
+    """Decode one complete chunk into its Schema, Channel and (selected) Message records."""
+    data = _decompress(chunk)
+    if len(data) != chunk.uncompressed_size:
+        raise LogFormatError(f"decompressed to {len(data)} bytes, header says {chunk.uncompressed_size}")
+    if validate_crcs and chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise CRCValidationError(expected=chunk.uncompressed_crc, actual=zlib.crc32(data), record=chunk)
+    out = []
+    local_schemas: dict[int, Schema] = {}
+    view = memoryview(data)
+    n = len(data)
+    off = 0
+    while off < n:
+        if off + 9 > n:
+            raise LogFormatError(f"record header cut at byte {off} of {n}")
+        op, length = _REC_HEAD.unpack_from(view, off)
+        start, end = off + 9, off + 9 + length
+        if end > n:
+            raise LogFormatError(f"record at byte {off} overruns the chunk ({end} > {n})")
+        if op == Opcode.MESSAGE:
+            cid, seq, log_time, publish_time = _MSG_HEAD.unpack_from(view, start)
+            if scan.selected.get(cid, False):
+                out.append(Message(channel_id=cid, sequence=seq, log_time=log_time,
+                                   publish_time=publish_time, data=bytes(view[start + 22:end])))
+            else:
+                out.append(cid)  # counted, not decoded
+        elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
+            rec = _parse(op, bytes(view[start:end]))
+            out.append(rec)
+            if op == Opcode.SCHEMA:
+                local_schemas[rec.id] = rec
+            elif rec.id not in scan.selected:  # decide before the channel's first message
+                schema = local_schemas.get(rec.schema_id) or scan.schemas.get(rec.schema_id)
+                scan.selected[rec.id] = bool(scan.select(rec, schema))
+        off = end
+    return out
+
+
+def _records(f, scan: _Scan, validate_crcs: bool, stop_on_bad_chunk: bool) -> Iterator[object]:
+    """Linear pass: yield Schema, Channel, Metadata and selected Message records in file order.
+
+    Reads the file record by record (``opcode``, ``length``, body), so it needs
+    neither the summary nor the footer. A chunk's records are yielded only after
+    the whole chunk decoded and its CRC matched, so a consumer never sees half a
+    chunk. A record that runs past the end of the file ends the scan
+    (``scan.stopped`` says where). A complete record that does not decode, a
+    chunk CRC or the data-section CRC that mismatches raises
+    :class:`LogFormatError` (or, for a chunk, ends the scan if ``stop_on_bad_chunk``).
+    """
+    size = os.fstat(f.fileno()).st_size
+    magic = f.read(8)
+    if magic != _MAGIC:
+        raise LogFormatError(f"{scan.path}: not an MCAP file (bad magic {magic!r})")
+    crc = zlib.crc32(magic) if validate_crcs else 0
+    pos = 8
+    in_data = True  # before DataEnd: bytes count into the data-section CRC
+    while True:
+        head = f.read(9)
+        if not head:
+            scan.stopped = (f"the file ends at byte {size} without its footer" +
+                            (" (writer killed or aborted)" if in_data else "; all data are intact"))
+            return
+        if len(head) < 9:
+            scan.stopped = f"truncated: the record header at byte {pos} is cut by the end of the file ({size} bytes)"
+            return
+        op, length = _REC_HEAD.unpack(head)
+        if pos + 9 + length > size:
+            scan.stopped = (f"truncated: the record at byte {pos} ({_opname(op)}, {length} bytes) runs past the "
+                            f"end of the file ({size} bytes)" + ("; the data before it are intact" if in_data
+                                                                  else "; it is in the summary: all data are intact"))
+            return
+        body = f.read(length)
+        if op == Opcode.DATA_END:
+            in_data = False
+        elif in_data and validate_crcs:
+            crc = zlib.crc32(body, zlib.crc32(head, crc))
+        try:
+            rec = _parse(op, body)
+        except Exception as exc:  # a complete record that does not decode = corruption
+            raise LogFormatError(f"{scan.path}: undecodable record at byte {pos} ({_opname(op)}): {exc!r}") from exc
+        if isinstance(rec, Chunk):
+            try:
+                inner = _chunk_records(scan, rec, validate_crcs)
+            except Exception as exc:  # any failure to decode a complete chunk record = corruption
+                what = "CRC mismatch" if isinstance(exc, CRCValidationError) else f"undecodable: {exc}"
+                if stop_on_bad_chunk:
+                    scan.stopped = f"the chunk at byte {pos} is corrupted ({what}); the scan stopped there"
+                    return
+                raise LogFormatError(f"{scan.path}: the chunk at byte {pos} is corrupted ({what})") from exc
+            scan.chunks += 1
+            for r in inner:
+                yield from _note(scan, r)
+        elif isinstance(rec, DataEnd):
+            if validate_crcs and rec.data_section_crc not in (0, crc):
+                raise LogFormatError(f"{scan.path}: data section CRC mismatch (stored {rec.data_section_crc:#010x}, "
+                                     f"computed {crc:#010x}): the file is corrupted")
+        elif isinstance(rec, Footer):
+            scan.footer = True
+            if f.read(8) != _MAGIC:
+                scan.footer = False
+                scan.stopped = "truncated: the closing magic after the footer is missing"
+            return
+        elif isinstance(rec, Statistics):
+            scan.statistics = rec
+        elif isinstance(rec, Header):
+            scan.header = rec
+        elif rec is not None:
+            yield from _note(scan, rec)
+        elif op == Opcode.MESSAGE:  # a message outside chunks (unchunked file)
+            cid = _MSG_HEAD.unpack_from(body)[0]
+            if cid in scan.channels and scan.selected.get(cid):
+                yield from _note(scan, Message.read(ReadDataStream(io.BytesIO(body)), length))
+            else:
+                yield from _note(scan, cid)
+        pos += 9 + length
+
+
+def _note(scan: _Scan, rec) -> Iterator[object]:
+    if isinstance(rec, int):  # an unselected message: channel id only
+        if rec not in scan.channels:
+            raise LogFormatError(f"{scan.path}: message on unknown channel {rec}")
+        scan.message_counts[rec] += 1
+    elif isinstance(rec, Message):
+        if rec.channel_id not in scan.channels:
+            raise LogFormatError(f"{scan.path}: message at log time {rec.log_time} on unknown channel "
+                                 f"{rec.channel_id}")
+        scan.message_counts[rec.channel_id] += 1
+        yield rec
+    elif isinstance(rec, Schema):
+        old = scan.schemas.get(rec.id)
+        if old is None:
+            scan.schemas[rec.id] = rec
+            yield rec
+        elif old != rec:
+            raise LogFormatError(f"{scan.path}: two different schema records with id {rec.id}")
+    elif isinstance(rec, Channel):
+        old = scan.channels.get(rec.id)
+        if old is None:
+            if rec.schema_id and rec.schema_id not in scan.schemas:
+                raise LogFormatError(f"{scan.path}: channel {rec.topic!r} refers to unknown schema {rec.schema_id}")
+            scan.channels[rec.id] = rec
+            if rec.id not in scan.selected:
+                scan.selected[rec.id] = bool(scan.select(rec, scan.schemas.get(rec.schema_id)))
+            yield rec
+        elif old != rec:
+            raise LogFormatError(f"{scan.path}: two different channel records with id {rec.id}")
+    elif isinstance(rec, Metadata):
+        scan.metadata.append(rec)
+        yield rec
+
+
+def _run_records(scan: _Scan) -> tuple[dict[str, str], dict[str, str] | None]:
+    runs = [m for m in scan.metadata if m.name == RUN_RECORD]
+    if not runs:
+        raise LogFormatError(f"{scan.path}: no {RUN_RECORD!r} metadata record: not a {FORMAT} log "
+                             f"(or the run was killed before it started writing)")
+    run = dict(runs[0].metadata)
+    fmt = run.get("format", "")
+    if fmt != FORMAT and not fmt.startswith(FORMAT + "."):  # minor revisions of version 1 are readable
+        raise LogFormatError(f"{scan.path}: format {fmt!r} is not {FORMAT!r}")
+    ends = [m for m in scan.metadata if m.name == END_RECORD]
+    return run, (dict(ends[-1].metadata) if ends else None)
+
+
+def _is_signal_channel(path: Path, ch: Channel, schema: Schema | None) -> bool:
+    """True for a ``signals/*`` topic; LogFormatError if such a topic is not protobuf SignalBlock."""
+    if not ch.topic.startswith(SIGNAL_PREFIX):
+        return False
+    if (schema is None or schema.name != SCHEMA_NAME or schema.encoding != SchemaEncoding.Protobuf
+            or ch.message_encoding != MessageEncoding.Protobuf):
+        raise LogFormatError(f"{path}: topic {ch.topic!r} is not protobuf {SCHEMA_NAME}")
+    return True
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True, eq=False)
+class Signal:
+    """One channel of a log: uniformly sampled values.
+
+    Attributes
+    ----------
+    channel : str
+        Channel name (vocabulary of :mod:`freqsolver.channels`).
+    t0_ns : int
+        Simulated time of ``values[0]`` [ns] (0 if the channel holds no samples).
+    dt_ns : int
+        Sample period [ns] (0 if the channel holds no samples). The sample rate
+        is exactly ``1e9 / dt_ns`` Hz.
+    values : ndarray of float64, shape (n,)
+        The samples in ``unit``, read-only, bit-exactly as written.
+    unit : str
+        SI unit, e.g. ``"m/s^2"``.
+    quantity : str
+        ``"disp"``, ``"vel"``, ``"acc"`` or ``"force"``.
+    """
+
+    channel: str
+    t0_ns: int
+    dt_ns: int
+    values: np.ndarray
+    unit: str
+    quantity: str
+
+    def __len__(self) -> int:
+        return int(self.values.size)
+
+    @property
+    def end_ns(self) -> int:
+        """Time just after the last sample, ``t0_ns + n * dt_ns`` [ns]."""
+        return self.t0_ns + self.values.size * self.dt_ns
+
+    @property
+    def fs_hz(self) -> float:
+        """Sample rate ``1e9 / dt_ns`` [Hz] (nan if no samples)."""
+        return 1e9 / self.dt_ns if self.dt_ns else float("nan")
+
+    def time_ns(self) -> np.ndarray:
+        """Exact sample times ``t0_ns + k * dt_ns`` [ns], int64, shape (n,)."""
+        return self.t0_ns + np.arange(self.values.size, dtype=np.int64) * self.dt_ns
+
+    def time(self) -> np.ndarray:
+        """Sample times [s], float64, shape (n,): :meth:`time_ns` / 1e9 (correctly rounded)."""
+        return self.time_ns() / 1e9
+
+
+@dataclass(frozen=True, eq=False)
+class SignalLog:
+    """The contents of a ``railvib-signals/1`` log, as returned by :func:`read_log`.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The file read.
+    metadata : mapping of str to str
+        The ``run`` record (resolved parameters, mode, speed, seed, versions, ``format``...).
+    end : mapping of str to str or None
+        The ``run_end`` record, or None if the file has none (killed run).
+    partial : bool
+        True unless the file has its footer and a ``run_end`` record with
+        ``status = "complete"`` (a ``.part`` file, a truncated file, a file from
+        :func:`recover`).
+    reason : str
+        Why the file is partial ("" if it is not).
+    channels : tuple of str
+        The channels read, in file order.
+    units : mapping of str to str
+        Channel -> SI unit (from the channel metadata).
+    signals : mapping of str to Signal
+        Channel -> :class:`Signal`.
+    """
+
+    path: Path
+    metadata: Mapping[str, str]
+    end: Mapping[str, str] | None
+    partial: bool
+    reason: str
+    channels: tuple[str, ...]
+    units: Mapping[str, str]
+    signals: Mapping[str, Signal]
+
+    def signal(self, name: str) -> Signal:
+        """One channel's signal.
+
+        Parameters
+        ----------
+        name : str
+            Channel name.
+
+        Returns
+        -------
+        Signal
+            Its samples and time base.
+
+        Raises
+        ------
+        KeyError
+            If the channel was not read (not in the file, or not requested).
+        """
+        try:
+            return self.signals[name]
+        except KeyError:
+            raise KeyError(f"{self.path}: no channel {name!r} (read: {', '.join(self.channels)})") from None
+
+    def time(self, name: str) -> np.ndarray:
+        """Sample times of one channel [s], shape (n,).
+
+        Parameters
+        ----------
+        name : str
+            Channel name.
+
+        Returns
+        -------
+        ndarray of float64
+            ``(t0_ns + k * dt_ns) / 1e9``.
+        """
+        return self.signal(name).time()
+
+
+def _join_blocks(path: Path, name: str, blocks: list[tuple[int, int, np.ndarray]]) -> tuple[int, int, np.ndarray]:
+    if not blocks:
+        return 0, 0, np.empty(0)
+    blocks.sort(key=lambda b: b[0])  # stable: file order for equal t0
+    t0, dt = blocks[0][0], blocks[0][1]
+    expected = t0
+    for b_t0, b_dt, v in blocks:
+        if b_dt != dt:
+            raise LogFormatError(f"{path}: {name}: sample period changes from {dt} to {b_dt} ns "
+                                 f"at t0 = {b_t0} ns")
+        if b_t0 != expected:
+            kind = "gap" if b_t0 > expected else "overlap"
+            raise LogFormatError(f"{path}: {name}: {kind} of {abs(b_t0 - expected)} ns "
+                                 f"({abs(b_t0 - expected) / dt:g} samples) before the block at t0 = {b_t0} ns "
+                                 f"(expected {expected} ns): blocks are not contiguous")
+        expected = b_t0 + v.size * dt
+    values = np.concatenate([b[2] for b in blocks])
+    return t0, dt, values
+
+
+def read_log(path, channels: Sequence[str] | None = None, validate_crcs: bool = True) -> SignalLog:
+    """Read a ``railvib-signals/1`` MCAP log (complete, partial or truncated).
+
+    One linear pass over the file (the same code path for complete files and
+    for footer-less ``.part`` files), which lets it validate every chunk CRC and
+    the data-section CRC. A record cut by the end of the file ends the pass:
+    the complete chunks before it are returned with ``partial=True``. For a
+    complete file the message counts are checked against the Statistics record
+    and the sample counts against ``run_end``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.mcap`` (or ``.mcap.part``) file.
+    channels : sequence of str, optional
+        Channels to return (default: every ``signals/*`` topic). All chunks are
+        still read and validated.
+    validate_crcs : bool, optional
+        Check the CRC-32 of every chunk and of the data section (default True,
+        ~5 % of the read time). Never switch it off for analysis: without it a
+        flipped bit comes back as silently wrong data. It exists to salvage what
+        is left of a file already known to be corrupted.
+
+    Returns
+    -------
+    SignalLog
+        Metadata and signals.
+
+    Raises
+    ------
+    LogFormatError
+        The file is not a ``railvib-signals/1`` MCAP file, a CRC does not match,
+        a complete record cannot be decoded, or a channel's blocks are not
+        contiguous (gap, overlap or a changed period).
+    ValueError
+        A requested channel is not in the file.
+    """
+    path = Path(path)
+    cls = signal_block_class()
+    want = None if channels is None else set(channels)
+
+    def select(ch: Channel, schema: Schema | None) -> bool:
+        return (_is_signal_channel(path, ch, schema)
+                and (want is None or ch.topic[len(SIGNAL_PREFIX):] in want))
+
+    scan = _Scan(path, select=select)
+    blocks: dict[int, list[tuple[int, int, np.ndarray]]] = {}
+    with open(path, "rb") as f:
+        for rec in _records(f, scan, validate_crcs, stop_on_bad_chunk=False):
+            if not isinstance(rec, Message):
+                continue
+            msg = cls()
+            try:
+                msg.ParseFromString(rec.data)
+            except DecodeError as exc:
+                raise LogFormatError(f"{path}: {scan.channels[rec.channel_id].topic}: undecodable block at "
+                                     f"log time {rec.log_time} ns") from exc
+            if msg.t0_ns != rec.log_time:
+                raise LogFormatError(f"{path}: {scan.channels[rec.channel_id].topic}: block t0_ns = "
+                                     f"{msg.t0_ns} != message log_time {rec.log_time}")
+            blocks.setdefault(rec.channel_id, []).append(
+                (msg.t0_ns, msg.dt_ns, np.array(msg.values, dtype=np.float64)))
+    run, end = _run_records(scan)
+
+    sig_chans = {cid: ch for cid, ch in scan.channels.items()
+                 if _is_signal_channel(path, ch, scan.schemas.get(ch.schema_id))}
+    names = {ch.topic[len(SIGNAL_PREFIX):]: cid for cid, ch in sig_chans.items()}
+    if want is not None:
+        missing = [c for c in channels if c not in names]
+        if missing:
+            raise ValueError(f"{path}: channels {missing} not in the file (has: {', '.join(names)})")
+        order = [c for c in names if c in want]
+    else:
+        order = list(names)
+
+    partial = not scan.footer or end is None or end.get("status") != "complete"
+    reason = ""
+    if partial:
+        reason = (scan.stopped or ("no footer" if not scan.footer else "")
+                  or ("no run_end record" if end is None else f"run_end status = {end.get('status')!r}"))
+    if scan.footer and not scan.stopped and scan.statistics is not None:
+        stat = dict(scan.statistics.channel_message_counts)
+        if {k: v for k, v in stat.items() if v} != {k: v for k, v in scan.message_counts.items() if v}:
+            raise LogFormatError(f"{path}: message counts {dict(scan.message_counts)} disagree with the "
+                                 f"statistics record {stat}")
+
+    signals = {}
+    units = {}
+    for name in order:
+        cid = names[name]
+        meta = sig_chans[cid].metadata
+        t0, dt, values = _join_blocks(path, name, blocks.get(cid, []))
+        values.flags.writeable = False
+        if end is not None and f"samples.{name}" in end and int(end[f"samples.{name}"]) != values.size:
+            # run_end is written after the last message, so its counts hold whenever it is present
+            raise LogFormatError(f"{path}: {name}: {values.size} samples read, run_end says "
+                                 f"{end[f'samples.{name}']}")
+        units[name] = meta.get("unit", "")
+        signals[name] = Signal(name, t0, dt, values, units[name], meta.get("quantity", ""))
+    return SignalLog(path=path, metadata=MappingProxyType(run),
+                     end=None if end is None else MappingProxyType(end), partial=partial, reason=reason,
+                     channels=tuple(order), units=MappingProxyType(units), signals=MappingProxyType(signals))
+
+
+# --------------------------------------------------------------------------- recovery
+
+
+@dataclass(frozen=True)
+class RecoveryReport:
+    """What :func:`recover` salvaged.
+
+    Attributes
+    ----------
+    source : pathlib.Path
+        The damaged input file.
+    path : pathlib.Path
+        The rebuilt, indexed file.
+    messages : mapping of str to int
+        Topic -> messages recovered (signal blocks and preview samples).
+    samples : mapping of str to int
+        Channel -> samples recovered.
+    end_ns : mapping of str to int
+        Channel -> time just after its last recovered sample [ns].
+    chunks : int
+        Complete chunks recovered.
+    stopped : str
+        Why the scan ended ("" if the input reached its footer).
+    """
+
+    source: Path
+    path: Path
+    messages: Mapping[str, int]
+    samples: Mapping[str, int]
+    end_ns: Mapping[str, int]
+    chunks: int
+    stopped: str
+
+    @property
+    def last_time_ns(self) -> int:
+        """Time up to which every channel is complete [ns]: min of :attr:`end_ns` (0 if none)."""
+        return min(self.end_ns.values(), default=0)
+
+
+def recover(part_path, out_path=None) -> RecoveryReport:
+    """Rebuild a valid, indexed log from the complete chunks of a partial or truncated file.
+
+    A linear scan (the input needs neither footer nor index) copies the
+    ``run`` record (and any other metadata except ``run_end``), the schemas,
+    the channels and every message of every complete chunk whose CRC matches,
+    in file order, into a new file with a full summary section, and adds a
+    ``run_end`` record with ``status = "recovered"``, ``wall_recovered``,
+    ``recovered_from``, ``stopped`` and ``samples.<channel>`` (plus
+    ``original_status`` if the input had a ``run_end``). The scan stops at the
+    first record cut by the end of the file or the first corrupted chunk, so the
+    recovered signals are always a contiguous prefix. The output is written to
+    a temporary file and renamed into place; the input is left untouched.
+
+    Parameters
+    ----------
+    part_path : str or os.PathLike
+        The damaged file, e.g. ``RUN.mcap.part``.
+    out_path : str or os.PathLike, optional
+        Output file. Default: ``part_path`` without ``.part``, or
+        ``<stem>.recovered.mcap`` if the input does not end in ``.part``.
+
+    Returns
+    -------
+    RecoveryReport
+        Per-topic message counts, per-channel sample counts and end times.
+
+    Raises
+    ------
+    LogFormatError
+        If the input is not an MCAP file or holds no ``run`` record.
+    ValueError
+        If ``out_path`` is the input file.
+    """
+    src = Path(part_path)
+    if out_path is None:
+        out = src.with_name(src.name[:-5]) if src.name.endswith(".part") else src.with_name(src.stem + ".recovered.mcap")
+    else:
+        out = Path(out_path)
+    if out.resolve() == src.resolve():
+        raise ValueError(f"recover: the output {out} is the input file")
+    cls = signal_block_class()
+    scan = _Scan(src)
+    fd, tmp_name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    tmp = Path(tmp_name)
+    try:
+        with open(fd, "wb", buffering=0) as fo, open(src, "rb") as f:
+            w = Writer(_RawSink(fo), chunk_size=DEFAULT_CHUNK_SIZE, compression=CompressionType.ZSTD,
+                       enable_data_crcs=True)
+            w.start(profile="", library=_LIBRARY)
+            schema_ids: dict[int, int] = {}
+            chan_ids: dict[int, int] = {}
+            messages: Counter = Counter()
+            samples: dict[str, int] = {}
+            end_ns: dict[str, int] = {}
+            original_end = None
+            for rec in _records(f, scan, validate_crcs=True, stop_on_bad_chunk=True):
+                if isinstance(rec, Metadata):
+                    if rec.name == END_RECORD:
+                        original_end = dict(rec.metadata)
+                    else:
+                        w.add_metadata(rec.name, dict(rec.metadata))
+                elif isinstance(rec, Schema):
+                    schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel):
+                    chan_ids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
+                                                          schema_ids.get(rec.schema_id, 0), dict(rec.metadata))
+                    if _is_signal_channel(src, rec, scan.schemas.get(rec.schema_id)):
+                        samples[rec.topic[len(SIGNAL_PREFIX):]] = 0
+                elif isinstance(rec, Message):
+                    ch = scan.channels[rec.channel_id]
+                    w.add_message(chan_ids[rec.channel_id], log_time=rec.log_time, data=rec.data,
+                                  publish_time=rec.publish_time, sequence=rec.sequence)
+                    messages[ch.topic] += 1
+                    name = ch.topic[len(SIGNAL_PREFIX):]
+                    if name in samples:
+                        msg = cls()
+                        msg.ParseFromString(rec.data)
+                        samples[name] += len(msg.values)
+                        end_ns[name] = msg.t0_ns + len(msg.values) * msg.dt_ns
+            _run_records(scan)  # raises if there is no run record
+            end = {"status": "recovered", "wall_recovered": _now(), "format": FORMAT,
+                   "recovered_from": src.name, "stopped": scan.stopped or "complete input",
+                   **({"original_status": original_end.get("status", "")} if original_end else {}),
+                   **{f"samples.{n}": str(k) for n, k in samples.items()}}
+            w.flush()
+            w.add_metadata(END_RECORD, end)
+            w.finish()
+            os.fsync(fo.fileno())
+        os.replace(tmp, out)
+        _fsync_dir(out.parent)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return RecoveryReport(source=src, path=out, messages=MappingProxyType(dict(messages)),
+                          samples=MappingProxyType(samples), end_ns=MappingProxyType(end_ns),
+                          chunks=scan.chunks, stopped=scan.stopped)

@@ -1,0 +1,223 @@
+"""The time-domain twin in ``moving`` mode: the vehicle travels at speed v on a ring track.
+
+The contact points move along the rail and read it through the Hermite shape
+functions of the element under each wheel; the irregularity is read at each
+wheel's travelled distance, ``r_j(t) = r(v t - x_j)`` — the same input as in
+``fixed`` mode for the same seed, so the two modes differ only by what the
+stationary assumption leaves out (the moving load and the passing sleepers).
+
+Logged channels: vehicle (disp, vel, acc), contact forces, the rail under
+each wheel (deflection at the moving contact point and its total time
+derivatives, which include the convective terms ``v w_x`` and
+``2 v w_xt + v^2 w_xx``) and the irregularity inputs. Sleeper and ballast
+channels are not defined under a moving wheel and are not logged.
+
+The step samples go through a linear-phase FIR low-pass (pass band to 0.4 fs,
+stop band from 0.5 fs, 80 dB) before decimation to the log rate: the sleeper
+passing frequency v/l and its harmonics would otherwise fold into the low
+bands. Its group delay is an integer number of steps and is removed from the
+time stamps.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import scipy.signal as sg
+import scipy.sparse as sps
+import scipy.sparse.linalg as spla
+
+from freqsolver.channels import MOTION_BASES
+from freqsolver.params import System
+from freqsolver.vehicle import DOF_NAMES
+
+from .assembly import TrackModel, assemble, contact_row
+from .exudyn_model import IntegratorSettings, MovingContactTwin
+
+__all__ = ["MovingModel", "MOVING_CHANNELS", "antialias_filter"]
+
+NW = 4
+_BASES = [b for b in MOTION_BASES if not b.startswith(("sleeper", "ballast"))]
+MOVING_CHANNELS = tuple(f"{b}.{q}" for b in _BASES for q in ("disp", "vel", "acc")) + tuple(
+    f"contact{j}.force" for j in range(1, NW + 1))
+
+
+def antialias_filter(decimation: int) -> np.ndarray:
+    """FIR taps for decimation by ``decimation``.
+
+    Pass band to 0.4 of the output rate, stop band from its Nyquist (0.5),
+    Kaiser window for 80 dB (``scipy.signal.kaiserord``); odd length, so the
+    group delay ``(len - 1) / 2`` is a whole number of steps.
+
+    Parameters
+    ----------
+    decimation : int
+        Integration steps per logged sample, >= 1 (1: no filter).
+
+    Returns
+    -------
+    ndarray, shape (ntaps,)
+    """
+    if decimation == 1:
+        return np.array([1.0])
+    width = 0.1 / decimation  # transition band [cycles per step]
+    numtaps, beta = sg.kaiserord(80.0, width / 0.5)  # width relative to the step-rate Nyquist
+    numtaps |= 1
+    return sg.firwin(numtaps, 0.45 / decimation, window=("kaiser", beta), fs=1.0)
+
+
+class MovingModel:
+    """Vehicle travelling on a ring track.
+
+    Parameters
+    ----------
+    system : System
+    integrator : IntegratorSettings
+    ne : int, optional
+        Hermite elements per bay.
+    ring_bays : int
+        Ring length in bays.
+    speed : float
+        Vehicle speed [m/s].
+    """
+
+    antialias = True
+
+    def __init__(self, system: System, integrator: IntegratorSettings, *, ne: int | None = None,
+                 ring_bays: int = 100, speed: float | None = None):
+        self.system = system
+        self.integrator = integrator
+        self.track: TrackModel = assemble(system, ne=ne, ring_bays=ring_bays)
+        m = self.track
+        self.speed = float(speed) if speed is not None else 0.0
+        X0 = m.wheel_X.copy()
+        # static equilibrium with the contact springs at the initial positions
+        G = np.zeros((NW, m.n))
+        for j in range(NW):
+            dofs, g = contact_row(m, float(X0[j]))
+            G[j, dofs] += g
+        D = G.copy()
+        D[np.arange(NW), np.arange(6, 10)] -= 1.0
+        K0 = (m.K + sps.csr_matrix(m.kh * D.T @ D)).tocsc()
+        self.q_static = spla.spsolve(K0, m.gravity)
+        self.contact_preload = m.kh * (G @ self.q_static - self.q_static[6:10])
+        self._X0 = X0
+        self._X0f = [float(x) for x in X0]
+        self._geo_t = None
+        self._geo_dofs = np.zeros((NW, 4), dtype=int)
+        self._geo_g = tuple(np.zeros((NW, 4)) for _ in range(3))
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Channels logged in moving mode."""
+        return MOVING_CHANNELS
+
+    def contact(self, t: float):
+        """Rail coordinates and Hermite weights under every wheel at time ``t`` [s].
+
+        Parameters
+        ----------
+        t : float
+            Time [s]; wheel j is at ``X_j(0) + v t`` on the ring.
+
+        Returns
+        -------
+        dofs : ndarray of int, shape (4, 4)
+            Rail coordinates (into q) of the element under each wheel.
+        g, g1, g2 : ndarray, shape (4, 4)
+            Shape-function weights of deflection, slope [1/m] and curvature [1/m^2].
+        """
+        if t == self._geo_t:  # the pre- and post-step functions ask for the same t
+            return self._geo
+        m = self.track
+        h, ne_tot, nn, r0 = m.h, m.n_bays * m.ne, m.n_nodes, m.slices["rail"].start
+        dofs = self._geo_dofs
+        g, g1, g2 = self._geo_g
+        for j in range(NW):  # plain floats: four wheels are too few for numpy to pay off
+            s = ((self._X0f[j] + self.speed * t - m.x_first) / h) % ne_tot
+            e = int(s + 1e-12) % ne_tot
+            x = min(max(s - e, 0.0), 1.0)
+            x2 = x * x
+            x3 = x2 * x
+            d0 = r0 + 2 * e
+            d1 = r0 + 2 * ((e + 1) % nn)
+            dofs[j] = (d0, d0 + 1, d1, d1 + 1)
+            g[j] = (1 - 3 * x2 + 2 * x3, h * (x - 2 * x2 + x3), 3 * x2 - 2 * x3, h * (x3 - x2))
+            g1[j] = ((-6 * x + 6 * x2) / h, 1 - 4 * x + 3 * x2, (6 * x - 6 * x2) / h, 3 * x2 - 2 * x)
+            g2[j] = ((-6 + 12 * x) / (h * h), (-4 + 6 * x) / h, (6 - 12 * x) / (h * h), (-2 + 6 * x) / h)
+        self._geo_t = t
+        self._geo = (dofs, g, g1, g2)
+        return self._geo
+
+    def simulate(self, n_steps: int, inputs: Callable, on_block: Callable, *, block: int = 1000,
+                 record_from: int = 1, record_every: int = 1) -> None:
+        """Integrate and stream channel blocks; arguments as :meth:`timesim.model.FixedModel.simulate`.
+
+        Every step from ``record_from - delay`` is recorded, low-pass filtered
+        and decimated by ``record_every``; the blocks passed to ``on_block``
+        carry the logged step indices (delay removed).
+        """
+        m = self.track
+        taps = antialias_filter(record_every)
+        delay = (taps.size - 1) // 2
+        start = max(1, record_from - delay)
+        fetched: dict[int, tuple] = {}
+
+        def u_of(k0, k1):
+            r, rt, rtt = (np.asarray(a, dtype=float) for a in inputs(k0, k1))
+            fetched[k0] = (k1, r, rt, rtt)
+            for old in [k for k in fetched if fetched[k][0] < k0 - 2 * block]:
+                del fetched[old]
+            return r
+
+        zi: dict[str, np.ndarray] = {}
+        pending: dict[str, list] = {}
+        kstate = {"next": record_from}
+
+        def filt(name, x):
+            if taps.size == 1:
+                return x
+            if name not in zi:
+                zi[name] = sg.lfilter_zi(taps, 1.0) * x[0]
+            y, zi[name] = sg.lfilter(taps, 1.0, x, zi=zi[name])
+            return y
+
+        def got(ks, qv, qvt, qvtt, rail):
+            rt = np.empty((NW, ks.size))
+            rtt = np.empty((NW, ks.size))
+            for k0, (k1, _, a1, a2) in fetched.items():
+                sel = (ks >= k0) & (ks < k1)
+                if np.any(sel):
+                    rt[:, sel] = a1[:, ks[sel] - k0]
+                    rtt[:, sel] = a2[:, ks[sel] - k0]
+            ch: dict[str, np.ndarray] = {}
+            q0 = self.q_static[:10, None]
+            for i, nm in enumerate(DOF_NAMES):
+                ch[f"{nm}.disp"] = qv[i] - q0[i]
+                ch[f"{nm}.vel"] = qvt[i]
+                ch[f"{nm}.acc"] = qvtt[i]
+            for j in range(NW):
+                ch[f"rail{j + 1}.disp"] = rail["w"][j] - self._w_static[j]
+                ch[f"rail{j + 1}.vel"] = rail["w_t"][j]
+                ch[f"rail{j + 1}.acc"] = rail["w_tt"][j]
+                ch[f"contact{j + 1}.force"] = rail["f"][j] - self.contact_preload[j]
+                ch[f"irregularity{j + 1}.disp"] = rail["u"][j]
+                ch[f"irregularity{j + 1}.vel"] = rt[j]
+                ch[f"irregularity{j + 1}.acc"] = rtt[j]
+            # filter at the step rate, then keep the logged steps (delay removed)
+            ks_out = ks - delay
+            keep = (ks_out >= record_from) & ((ks_out - record_from) % record_every == 0) & (ks_out <= n_steps)
+            out = {name: filt(name, x)[keep] for name, x in ch.items()}
+            if np.any(keep):
+                on_block(ks_out[keep], out)
+
+        G0 = np.zeros((NW, m.n))
+        for j in range(NW):
+            dofs, g = contact_row(m, float(self._X0[j]))
+            G0[j, dofs] += g
+        self._w_static = G0 @ self.q_static
+        twin = MovingContactTwin(m.M, m.C, m.K, m.gravity, m.slices["rail"].stop - 10, (6, 7, 8, 9), self.contact,
+                                 m.kh, self.q_static, self.integrator, speed=self.speed)
+        # integrate `delay` steps more so the filter's output reaches the last logged step
+        twin.run(n_steps + delay, u_of, got, block=block, record_from=start, record_every=1)
