@@ -81,6 +81,62 @@ def _debug_stats(ss) -> None:
         ss.timeIntegration.verboseMode = 1
 
 
+def _solve(mbs, s: IntegratorSettings, n_steps: int, pre, post, reuse_pattern: bool) -> None:
+    """Run Exudyn's implicit solver with the pre/post-step functions.
+
+    An exception inside a user function (a bug, an I/O error, Ctrl-C) would
+    reach the caller as Exudyn's generic ModelError; it is caught here, the
+    step function returns False (Exudyn stops), and the original exception is
+    re-raised, so the caller can tell and clean up (e.g. keep a partial log).
+    """
+    err: list = []
+
+    def guard(fn):
+        def wrapped(mbs_, t):
+            if err:
+                return False
+            try:
+                return fn(mbs_, t)
+            except BaseException as exc:  # noqa: BLE001 - re-raised below
+                err.append(exc)
+                return False
+        return wrapped
+
+    mbs.SetPreStepUserFunction(guard(pre))
+    mbs.SetPostStepUserFunction(guard(post))
+    mbs.Assemble()
+    ss = exu.SimulationSettings()
+    ti = ss.timeIntegration
+    ti.numberOfSteps = int(n_steps)
+    ti.endTime = n_steps * s.dt
+    ti.adaptiveStep = False
+    ti.verboseMode = 0
+    ti.newton.useModifiedNewton = True
+    ti.newton.absoluteTolerance = s.newton_abs_tol
+    ti.generalizedAlpha.computeInitialAccelerations = True
+    if s.scheme == "newmark":
+        ti.generalizedAlpha.useNewmark = True
+        ti.generalizedAlpha.newmarkBeta = 0.25
+        ti.generalizedAlpha.newmarkGamma = 0.5
+    else:
+        ti.generalizedAlpha.spectralRadius = s.spectral_radius
+    ss.solution.file.write = False
+    ss.solution.sensors.active = False
+    ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
+    ss.linearSolver.reuseAnalyzedPattern = reuse_pattern
+    _debug_stats(ss)
+    try:
+        ok = mbs.SolveDynamic(ss, autoAssemble=False)
+    except Exception:
+        if err:
+            raise err[0] from None
+        raise
+    if err:
+        raise err[0]
+    if ok is False:
+        raise RuntimeError("Exudyn's dynamic solver failed")
+
+
 def _container(A: sps.spmatrix) -> "exu.MatrixContainer":
     c = exu.MatrixContainer()
     A = sps.csr_matrix(A)
@@ -245,31 +301,7 @@ class LinearTwin:
                 flush()
             return True
 
-        mbs.SetPreStepUserFunction(pre)
-        mbs.SetPostStepUserFunction(post)
-        mbs.Assemble()
-        ss = exu.SimulationSettings()
-        ti = ss.timeIntegration
-        ti.numberOfSteps = int(n_steps)
-        ti.endTime = n_steps * dt
-        ti.adaptiveStep = False
-        ti.verboseMode = 0
-        ti.newton.useModifiedNewton = True
-        ti.newton.absoluteTolerance = s.newton_abs_tol
-        ti.generalizedAlpha.computeInitialAccelerations = True
-        if s.scheme == "newmark":
-            ti.generalizedAlpha.useNewmark = True
-            ti.generalizedAlpha.newmarkBeta = 0.25
-            ti.generalizedAlpha.newmarkGamma = 0.5
-        else:
-            ti.generalizedAlpha.spectralRadius = s.spectral_radius
-        ss.solution.file.write = False
-        ss.solution.sensors.active = False
-        ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
-        ss.show.statistics = False
-        ok = mbs.SolveDynamic(ss, autoAssemble=False)
-        if ok is False:
-            raise RuntimeError("Exudyn's dynamic solver failed")
+        _solve(mbs, s, n_steps, pre, post, reuse_pattern=False)
         flush()
 
 
@@ -465,30 +497,5 @@ class MovingContactTwin:
             return True
 
         del rows
-        mbs.SetPreStepUserFunction(pre)
-        mbs.SetPostStepUserFunction(post)
-        mbs.Assemble()
-        ss = exu.SimulationSettings()
-        ti = ss.timeIntegration
-        ti.numberOfSteps = int(n_steps)
-        ti.endTime = n_steps * dt
-        ti.adaptiveStep = False
-        ti.verboseMode = 0
-        ti.newton.useModifiedNewton = True
-        ti.newton.absoluteTolerance = s.newton_abs_tol
-        ti.generalizedAlpha.computeInitialAccelerations = True
-        if s.scheme == "newmark":
-            ti.generalizedAlpha.useNewmark = True
-            ti.generalizedAlpha.newmarkBeta = 0.25
-            ti.generalizedAlpha.newmarkGamma = 0.5
-        else:
-            ti.generalizedAlpha.spectralRadius = s.spectral_radius
-        ss.solution.file.write = False
-        ss.solution.sensors.active = False
-        ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
-        ss.linearSolver.reuseAnalyzedPattern = True
-        _debug_stats(ss)
-        ok = mbs.SolveDynamic(ss, autoAssemble=False)
-        if ok is False:
-            raise RuntimeError("Exudyn's dynamic solver failed")
+        _solve(mbs, s, n_steps, pre, post, reuse_pattern=True)
         flush()

@@ -102,6 +102,7 @@ class MovingModel:
         K0 = (m.K + sps.csr_matrix(m.kh * D.T @ D)).tocsc()
         self.q_static = spla.spsolve(K0, m.gravity)
         self.contact_preload = m.kh * (G @ self.q_static - self.q_static[6:10])
+        self._w_static = G @ self.q_static  # static rail deflection under each wheel at t = 0 [m]
         self._X0 = X0
         self._X0f = [float(x) for x in X0]
         self._geo_t = None
@@ -212,11 +213,6 @@ class MovingModel:
             if np.any(keep):
                 on_block(ks_out[keep], out)
 
-        G0 = np.zeros((NW, m.n))
-        for j in range(NW):
-            dofs, g = contact_row(m, float(self._X0[j]))
-            G0[j, dofs] += g
-        self._w_static = G0 @ self.q_static
         twin = MovingContactTwin(m.M, m.C, m.K, m.gravity, m.slices["rail"].stop - 10, (6, 7, 8, 9), self.contact,
                                  m.kh, self.q_static, self.integrator, speed=self.speed)
         # integrate `delay` steps more so the filter's output reaches the last logged step
