@@ -23,11 +23,48 @@ from freqsolver.vehicle import DOF_NAMES
 from .assembly import TrackModel, assemble, fixed_contact
 from .exudyn_model import IntegratorSettings, LinearTwin
 
-__all__ = ["FixedModel", "FIXED_CHANNELS"]
+__all__ = ["FixedModel", "FIXED_CHANNELS", "InputCache"]
 
 NW = 4
 #: the channels logged in fixed mode: the whole vocabulary
 FIXED_CHANNELS = tuple(f"{b}.{q}" for b in MOTION_BASES for q in ("disp", "vel", "acc")) + FORCE_CHANNELS
+
+
+class InputCache:
+    """Keeps the last few fetched input blocks so the rates of the logged steps can be
+    looked up: the integrator takes only the displacement ``r``, the log also needs
+    ``dr/dt`` and ``d2r/dt2`` at the same steps.
+
+    Parameters
+    ----------
+    inputs : callable
+        ``inputs(k0, k1) -> (r, rt, rtt)``, each (nw, k1 - k0).
+    block : int
+        Steps per fetch (older blocks than two back are dropped).
+    """
+
+    def __init__(self, inputs: Callable, block: int):
+        self.inputs, self.block = inputs, block
+        self._fetched: dict[int, tuple] = {}
+
+    def displacement(self, k0: int, k1: int) -> np.ndarray:
+        """Fetch steps k0 <= k < k1; returns ``r`` (nw, k1 - k0) for the integrator."""
+        r, rt, rtt = (np.asarray(a, dtype=float) for a in self.inputs(k0, k1))
+        self._fetched[k0] = (k1, r, rt, rtt)
+        for old in [k for k in self._fetched if self._fetched[k][0] < k0 - 2 * self.block]:
+            del self._fetched[old]
+        return r
+
+    def rates(self, ks: np.ndarray, nw: int) -> tuple[np.ndarray, np.ndarray]:
+        """``rt, rtt`` (nw, len(ks)) at the step indices ``ks`` (already fetched)."""
+        rt = np.empty((nw, ks.size))
+        rtt = np.empty((nw, ks.size))
+        for k0, (k1, _, a1, a2) in self._fetched.items():
+            m = (ks >= k0) & (ks < k1)
+            if np.any(m):
+                rt[:, m] = a1[:, ks[m] - k0]
+                rtt[:, m] = a2[:, ks[m] - k0]
+        return rt, rtt
 
 
 class FixedModel:
@@ -144,23 +181,11 @@ class FixedModel:
         record_from, record_every : int
             Record steps ``record_from + i * record_every``.
         """
-        fetched: dict[int, tuple] = {}
-
-        def u_of(k0, k1):
-            r, rt, rtt = (np.asarray(a, dtype=float) for a in inputs(k0, k1))
-            fetched[k0] = (k1, r, rt, rtt)
-            for old in [k for k in fetched if fetched[k][0] < k0 - 2 * block]:
-                del fetched[old]
-            return r
+        cache = InputCache(inputs, block)
 
         def got(ks, q, qt, qtt, u):
-            rt = np.empty_like(u)
-            rtt = np.empty_like(u)
-            for k0, (k1, _, a1, a2) in fetched.items():
-                m = (ks >= k0) & (ks < k1)
-                if np.any(m):
-                    rt[:, m] = a1[:, ks[m] - k0]
-                    rtt[:, m] = a2[:, ks[m] - k0]
+            rt, rtt = cache.rates(ks, NW)
             on_block(ks, self.outputs(q, qt, qtt, u, rt, rtt))
 
-        self.twin.run(n_steps, u_of, got, block=block, record_from=record_from, record_every=record_every)
+        self.twin.run(n_steps, cache.displacement, got, block=block, record_from=record_from,
+                      record_every=record_every)

@@ -34,6 +34,7 @@ from freqsolver.vehicle import DOF_NAMES
 
 from .assembly import TrackModel, assemble, contact_row
 from .exudyn_model import IntegratorSettings, MovingContactTwin
+from .model import InputCache
 
 __all__ = ["MovingModel", "MOVING_CHANNELS", "antialias_filter"]
 
@@ -163,18 +164,8 @@ class MovingModel:
         taps = antialias_filter(record_every)
         delay = (taps.size - 1) // 2
         start = max(1, record_from - delay)
-        fetched: dict[int, tuple] = {}
-
-        def u_of(k0, k1):
-            r, rt, rtt = (np.asarray(a, dtype=float) for a in inputs(k0, k1))
-            fetched[k0] = (k1, r, rt, rtt)
-            for old in [k for k in fetched if fetched[k][0] < k0 - 2 * block]:
-                del fetched[old]
-            return r
-
+        cache = InputCache(inputs, block)
         zi: dict[str, np.ndarray] = {}
-        pending: dict[str, list] = {}
-        kstate = {"next": record_from}
 
         def filt(name, x):
             if taps.size == 1:
@@ -185,13 +176,7 @@ class MovingModel:
             return y
 
         def got(ks, qv, qvt, qvtt, rail):
-            rt = np.empty((NW, ks.size))
-            rtt = np.empty((NW, ks.size))
-            for k0, (k1, _, a1, a2) in fetched.items():
-                sel = (ks >= k0) & (ks < k1)
-                if np.any(sel):
-                    rt[:, sel] = a1[:, ks[sel] - k0]
-                    rtt[:, sel] = a2[:, ks[sel] - k0]
+            rt, rtt = cache.rates(ks, NW)
             ch: dict[str, np.ndarray] = {}
             q0 = self.q_static[:10, None]
             for i, nm in enumerate(DOF_NAMES):
@@ -216,4 +201,4 @@ class MovingModel:
         twin = MovingContactTwin(m.M, m.C, m.K, m.gravity, m.slices["rail"].stop - 10, (6, 7, 8, 9), self.contact,
                                  m.kh, self.q_static, self.integrator, speed=self.speed)
         # integrate `delay` steps more so the filter's output reaches the last logged step
-        twin.run(n_steps + delay, u_of, got, block=block, record_from=start, record_every=1)
+        twin.run(n_steps + delay, cache.displacement, got, block=block, record_from=start, record_every=1)

@@ -1,0 +1,135 @@
+"""Benchmark of the time-domain twin: wall seconds per simulated second, MCAP throughput.
+
+Run: ``python benchmarks/bench_timesim.py [--quick]``
+
+Measures, at 250 km/h and dt = 2e-4 s (log rate 2500 Hz: every 2nd step):
+- ``fixed`` and ``moving`` mode: median wall time per simulated second of the
+  integration (including the per-step Python callbacks, channel computation
+  and MCAP writing), and the split between Exudyn's C++ solver and the Python
+  callbacks (cProfile of one run);
+- peak resident memory of a short and a long fixed run (memory must not grow
+  with the duration beyond the signal buffers);
+- MCAP write and read throughput for a 60 s, 2 kHz, 30-channel load.
+
+Targets on the 2-core reference machine: fixed <= 0.3 s, moving <= 2 s per
+simulated second. Benchmarks print; they never assert.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from freqsolver import load_system
+from timesim.run import RunConfig, run
+
+TARGETS = {"fixed": 0.3, "moving": 2.0}
+
+
+def _cfg(mode: str, duration: float) -> RunConfig:
+    return RunConfig(mode=mode, speed=250 / 3.6, duration=duration, fs=2500.0, dt=2e-4, seed=1,
+                     ramp=0.5, settle=0.5, preview_decimation=25)
+
+
+def time_mode(mode: str, duration: float, repeats: int) -> tuple[float, list[float], int]:
+    system = load_system()
+    rates = []
+    n_dof = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats):
+            s = run(system, _cfg(mode, duration), Path(tmp) / f"{mode}{i}.mcap", progress=False)
+            rates.append(s.seconds_per_simulated_second)
+            n_dof = s.n_dof
+    return float(np.median(rates)), rates, n_dof
+
+
+def profile_mode(mode: str, duration: float) -> dict[str, float]:
+    system = load_system()
+    with tempfile.TemporaryDirectory() as tmp:
+        pr = cProfile.Profile()
+        pr.enable()
+        s = run(system, _cfg(mode, duration), Path(tmp) / "p.mcap", progress=False)
+        pr.disable()
+    st = pstats.Stats(pr)
+    total_solve = exudyn_self = 0.0
+    for (_, _, func), (_, _, tt, ct, _) in st.stats.items():
+        if "SolveSystem" in func:  # the C++ solver: its own time vs the Python callbacks it calls
+            total_solve, exudyn_self = ct, tt
+    return {"simulated": s.simulated, "solve": total_solve, "exudyn_cpp": exudyn_self,
+            "python_callbacks": total_solve - exudyn_self}
+
+
+def peak_rss_of_run(duration: float) -> float:
+    """Peak RSS [MB] of a fresh process running one fixed-mode run."""
+    code = (
+        "import resource, tempfile, pathlib\n"
+        "from freqsolver import load_system\n"
+        "from timesim.run import RunConfig, run\n"
+        f"cfg = RunConfig(mode='fixed', duration={duration}, fs=2500.0, dt=2e-4, ramp=0.5, settle=0.5)\n"
+        "d = tempfile.mkdtemp()\n"
+        "run(load_system(), cfg, pathlib.Path(d) / 'm.mcap', progress=False)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def mcap_throughput(seconds: float = 60.0, fs: float = 2000.0, n_ch: int = 30) -> tuple[float, float, float]:
+    from freqsolver.channels import ALL_CHANNELS
+    from timesim.mcaplog import SignalLogWriter, read_log
+
+    chans = list(ALL_CHANNELS[:n_ch])
+    n = int(seconds * fs)
+    rng = np.random.default_rng(0)
+    data = rng.standard_normal((n_ch, n))
+    block = 1000
+    dt_ns = int(round(1e9 / fs))
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "t.mcap"
+        t0 = time.perf_counter()
+        with SignalLogWriter(p, chans, {"note": "benchmark"}) as w:
+            for k in range(0, n, block):
+                w.write_blocks(k * dt_ns, dt_ns, {c: data[i, k:k + block] for i, c in enumerate(chans)})
+        tw = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        read_log(p)
+        tr = time.perf_counter() - t0
+    mb = data.nbytes / 1e6
+    return mb, tw, tr
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer and shorter runs")
+    args = ap.parse_args(argv)
+    rep = 1 if args.quick else 3
+    print(f"timesim benchmark: Python {sys.version.split()[0]}, 250 km/h, dt = 2e-4 s, log 2500 Hz")
+    for mode, dur in (("fixed", 3.0 if args.quick else 10.0), ("moving", 1.0 if args.quick else 4.0)):
+        med, rates, n_dof = time_mode(mode, dur, rep)
+        flag = "PASS" if med <= TARGETS[mode] else f"MISS (x{med / TARGETS[mode]:.2f})"
+        print(f"  {mode:6s} {n_dof:4d} DOF: {med:6.3f} s per simulated s (median of {rep}: "
+              f"{', '.join(f'{r:.3f}' for r in rates)})  target <= {TARGETS[mode]}  {flag}")
+        prof = profile_mode(mode, dur / 2)
+        T = prof["simulated"]
+        print(f"           profile ({T:.1f} s simulated, under cProfile): Exudyn C++ {prof['exudyn_cpp'] / T:.3f}, "
+              f"Python callbacks {prof['python_callbacks'] / T:.3f} s per simulated s")
+    if not args.quick:
+        short, long_ = peak_rss_of_run(5.0), peak_rss_of_run(30.0)
+        print(f"  peak RSS of a fixed run: 5 s -> {short:.0f} MB, 30 s -> {long_:.0f} MB")
+    mb, tw, tr = mcap_throughput()
+    print(f"  MCAP 30 ch x 60 s x 2 kHz ({mb:.1f} MB float64): write {tw:.2f} s ({mb / tw:.0f} MB/s), "
+          f"read {tr:.2f} s ({mb / tr:.0f} MB/s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
