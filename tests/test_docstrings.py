@@ -28,8 +28,10 @@ import pytest
 
 import freqsolver
 
-MODULES = ("params", "spectra", "rail", "support", "vehicle", "periodic", "pem", "result",
-           "solver", "channels", "linalg")
+MODULES = tuple(f"freqsolver.{m}" for m in (
+    "params", "spectra", "rail", "support", "vehicle", "periodic", "pem", "result", "solver", "channels",
+    "linalg", "models", "study", "io", "plotting")) + tuple(f"timesim.{m}" for m in (
+    "irregularity", "assembly", "exudyn_model", "model", "moving", "run", "mcaplog"))
 _SKIP_PARAMS = {"self", "cls"}
 _PUBLIC_DUNDERS = {"__call__"}
 _SECTION_RE = re.compile(r"^(\w[\w ]*)\n-{3,}\s*$", re.M)
@@ -102,7 +104,7 @@ def _collect() -> dict[str, tuple[str, object, object]]:
         obj = getattr(freqsolver, name)
         add(f"{obj.__module__}.{obj.__qualname__}" if hasattr(obj, "__qualname__") else f"freqsolver.{name}", obj)
     for mod_name in MODULES:
-        mod = importlib.import_module(f"freqsolver.{mod_name}")
+        mod = importlib.import_module(mod_name)
         for name, obj in vars(mod).items():
             if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
                 continue

@@ -92,21 +92,45 @@ class TrackModel:
         return self.n_bays * self.ne + (0 if self.ring else 1)
 
     def rail_dof(self, node: int) -> int:
-        """Index in q of the deflection of rail node ``node`` (its rotation follows)."""
+        """Index in q of the deflection of rail node ``node`` (its rotation follows).
+
+        Parameters
+        ----------
+        node : int
+            Rail node number (taken modulo the node count on a ring).
+        """
         if self.ring:
             node %= self.n_nodes
         return self.slices["rail"].start + 2 * node
 
     def sleeper_dof(self, sleeper: int) -> int:
-        """Index in q of sleeper ``sleeper`` (counted from node 0's sleeper)."""
+        """Index in q of a sleeper.
+
+        Parameters
+        ----------
+        sleeper : int
+            Sleeper number, counted from the sleeper under rail node 0.
+        """
         return self.slices["sleeper"].start + sleeper
 
     def ballast_dof(self, sleeper: int) -> int:
-        """Index in q of the ballast block under sleeper ``sleeper``."""
+        """Index in q of the ballast block under a sleeper.
+
+        Parameters
+        ----------
+        sleeper : int
+            Sleeper number, counted from the sleeper under rail node 0.
+        """
         return self.slices["ballast"].start + sleeper
 
     def sleeper_of_wheel(self, j: int) -> int:
-        """Sleeper at the lower-x end of the bay holding wheel j (0-based) initially."""
+        """Sleeper at the lower-x end of the bay holding a wheel at its initial position.
+
+        Parameters
+        ----------
+        j : int
+            Wheel index, 0-based (wheel 1 is 0).
+        """
         bay, _ = wheel_layout(self.wheel_X[j:j + 1] - self.x_first, self.l)
         return int(bay[0])
 
@@ -229,6 +253,11 @@ def assemble(system: System, *, margin_bays: int = 25, ring_bays: int | None = N
 
 def fixed_contact(model: TrackModel) -> tuple[sps.csr_matrix, np.ndarray]:
     """Contact springs at the initial wheel positions and the irregularity load pattern.
+
+    Parameters
+    ----------
+    model : TrackModel
+        The assembled vehicle and finite track.
 
     Returns
     -------

@@ -412,8 +412,24 @@ class MovingContactTwin:
 
     def run(self, n_steps: int, inputs: Callable, on_block: Callable, *, block: int = 1000,
             record_from: int = 1, record_every: int = 1) -> None:
-        """Integrate and record; see :meth:`LinearTwin.run` (same arguments).
+        """Integrate and record.
 
+        Parameters
+        ----------
+        n_steps : int
+            Number of steps of ``dt``; step k ends at ``t_k = k dt``.
+        inputs : callable
+            ``inputs(k0, k1) -> ndarray (nw, k1 - k0)``: irregularity at the
+            wheels at ``t_k`` [m], fetched block-wise ahead of the integration.
+        on_block : callable
+            Receives the recorded samples (below).
+        block : int
+            Recorded samples per block.
+        record_from, record_every : int
+            Record steps ``record_from + i * record_every``.
+
+        Notes
+        -----
         ``on_block(ks, q_vehicle, qt_vehicle, qtt_vehicle, rail)`` receives the
         vehicle coordinates (10, nb) and ``rail``, a dict with the rail
         deflection ``w`` and its total time derivatives ``w_t``, ``w_tt``

@@ -48,7 +48,18 @@ class InputCache:
         self._fetched: dict[int, tuple] = {}
 
     def displacement(self, k0: int, k1: int) -> np.ndarray:
-        """Fetch steps k0 <= k < k1; returns ``r`` (nw, k1 - k0) for the integrator."""
+        """Fetch the inputs of a block of steps and keep their rates.
+
+        Parameters
+        ----------
+        k0, k1 : int
+            Steps k0 <= k < k1.
+
+        Returns
+        -------
+        ndarray, shape (nw, k1 - k0)
+            The displacement input ``r`` [m] for the integrator.
+        """
         r, rt, rtt = (np.asarray(a, dtype=float) for a in self.inputs(k0, k1))
         self._fetched[k0] = (k1, r, rt, rtt)
         for old in [k for k in self._fetched if self._fetched[k][0] < k0 - 2 * self.block]:
@@ -56,7 +67,20 @@ class InputCache:
         return r
 
     def rates(self, ks: np.ndarray, nw: int) -> tuple[np.ndarray, np.ndarray]:
-        """``rt, rtt`` (nw, len(ks)) at the step indices ``ks`` (already fetched)."""
+        """Input rates at logged steps.
+
+        Parameters
+        ----------
+        ks : ndarray of int, shape (nb,)
+            Step indices, all within blocks already fetched.
+        nw : int
+            Number of wheels.
+
+        Returns
+        -------
+        rt, rtt : ndarray, shape (nw, nb)
+            ``dr/dt`` [m/s] and ``d2r/dt2`` [m/s^2].
+        """
         rt = np.empty((nw, ks.size))
         rtt = np.empty((nw, ks.size))
         for k0, (k1, _, a1, a2) in self._fetched.items():

@@ -154,8 +154,23 @@ class MovingModel:
 
     def simulate(self, n_steps: int, inputs: Callable, on_block: Callable, *, block: int = 1000,
                  record_from: int = 1, record_every: int = 1) -> None:
-        """Integrate and stream channel blocks; arguments as :meth:`timesim.model.FixedModel.simulate`.
+        """Integrate and stream channel blocks.
 
+        Parameters
+        ----------
+        n_steps : int
+            Steps of ``integrator.dt`` (``delay`` more are integrated to flush the filter).
+        inputs : callable
+            ``inputs(k0, k1) -> (r, rt, rtt)``, each (4, k1 - k0), at ``t_k = k dt``.
+        on_block : callable
+            ``on_block(ks, channels)`` with the logged step indices and channel values.
+        block : int
+            Samples per block.
+        record_from, record_every : int
+            Log steps ``record_from + i * record_every``.
+
+        Notes
+        -----
         Every step from ``record_from - delay`` is recorded, low-pass filtered
         and decimated by ``record_every``; the blocks passed to ``on_block``
         carry the logged step indices (delay removed).

@@ -35,8 +35,18 @@ MAX_DT = 2.5e-4  # [s] largest default step: ~40 steps per period at 100 Hz, see
 
 
 def default_dt(fs: float) -> float:
-    """Default integration step [s] for a log rate ``fs`` [Hz]: ``1/(k fs)`` with the
-    smallest whole k that gives ``dt <= 2.5e-4 s``."""
+    """Default integration step for a log rate.
+
+    Parameters
+    ----------
+    fs : float
+        Log sample rate [Hz].
+
+    Returns
+    -------
+    float
+        ``1/(k fs)`` [s] with the smallest whole k that gives ``dt <= 2.5e-4 s``.
+    """
     k = max(1, math.ceil(1.0 / (fs * MAX_DT) - 1e-9))
     return 1.0 / (k * fs)
 
