@@ -1,14 +1,13 @@
-"""The timesim and verify commands are placeholders: they say so and fail, and --help works."""
+"""The verify command is a placeholder: they say so and fail, and --help works."""
 
 from __future__ import annotations
 
 import pytest
 
-import timesim.cli
 import verify.cli
 
 
-@pytest.mark.parametrize("mod, name", [(timesim.cli, "timesim"), (verify.cli, "verify")])
+@pytest.mark.parametrize("mod, name", [(verify.cli, "verify")])
 def test_placeholder_says_not_implemented_and_returns_1(mod, name, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert mod.main([]) == 1
@@ -19,7 +18,7 @@ def test_placeholder_says_not_implemented_and_returns_1(mod, name, capsys, tmp_p
     assert list(tmp_path.iterdir()) == []  # no fake output
 
 
-@pytest.mark.parametrize("mod, name", [(timesim.cli, "timesim"), (verify.cli, "verify")])
+@pytest.mark.parametrize("mod, name", [(verify.cli, "verify")])
 def test_placeholder_help_exits_0(mod, name, capsys):
     assert mod.main(["--help"]) == 0
     assert f"usage: {name}" in capsys.readouterr().out
