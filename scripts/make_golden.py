@@ -1,12 +1,13 @@
-"""Regenerate the golden regression data ``tests/data/golden_baseline.npz``.
+"""Regenerate the golden regression data ``data/golden_baseline.npz``.
 
 Run it only when the physics or the baseline parameters change on purpose::
 
     python scripts/make_golden.py
 
 and commit the new file together with the change that caused it, saying why
-in the commit message. ``tests/freqsolver/test_golden.py`` compares the
-current solver with this file.
+in the commit message. ``verify regress`` (and ``tests/freqsolver/test_golden.py``)
+compare the current solver with this file; what it holds is defined in
+``verify/regress.py``.
 
 The file holds
 ``f``                  frequencies [Hz], shape (400,)
@@ -29,50 +30,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-DEFAULT_OUT = REPO / "tests" / "data" / "golden_baseline.npz"
-
-SPEED_KMH = 250.0
-F = np.geomspace(0.2, 100.0, 400)
-COUPLINGS = ("coupled", "independent")
-CHANNELS = (
-    "carbody.bounce.acc", "carbody.pitch.acc", "bogie1.bounce.acc", "bogie2.pitch.acc",
-    "wheelset1.bounce.acc", "wheelset4.bounce.acc", "contact1.force", "contact3.force",
-    "rail1.acc", "sleeper1.acc", "ballast1.acc", "rail2.disp",
-)
-COMMAND = "python scripts/make_golden.py"
-
-
-def key(coupling: str, channel: str) -> str:
-    """Array name of one PSD in the npz file.
-
-    Parameters
-    ----------
-    coupling : str
-        ``"coupled"`` or ``"independent"``.
-    channel : str
-        Channel name from the project vocabulary.
-    """
-    return f"{coupling}|{channel}"
-
-
-def compute() -> dict[str, np.ndarray]:
-    """Solve the baseline at both couplings and collect the arrays to store."""
-    from freqsolver import load_system, solve
-
-    system = load_system()
-    arrays: dict[str, np.ndarray] = {
-        "f": F,
-        "channels": np.array(CHANNELS),
-        "couplings": np.array(COUPLINGS),
-        "speed_kmh": np.array(SPEED_KMH),
-        "params_toml": np.array(system.to_toml()),
-        "command": np.array(COMMAND),
-    }
-    for coupling in COUPLINGS:
-        res = solve(system, speed_kmh=SPEED_KMH, f=F, coupling=coupling)
-        for ch in CHANNELS:
-            arrays[key(coupling, ch)] = res.psd(ch)
-    return arrays
+DEFAULT_OUT = REPO / "data" / "golden_baseline.npz"
 
 
 def write_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -110,9 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output file (default {DEFAULT_OUT.relative_to(REPO)})")
     args = ap.parse_args(argv)
-    arrays = compute()
+    from verify.regress import CHANNELS, COUPLINGS, FREQUENCIES, compute_baseline
+
+    arrays = compute_baseline()  # the one definition of what the golden file holds
     write_atomic(args.out, arrays)
-    print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.1f} kB, {len(CHANNELS)} channels x {len(COUPLINGS)} couplings, {F.size} frequencies)")
+    print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.1f} kB, {len(CHANNELS)} channels x "
+          f"{len(COUPLINGS)} couplings, {FREQUENCIES.size} frequencies)")
     return 0
 
 

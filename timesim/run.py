@@ -299,6 +299,7 @@ def run(system: System, config: RunConfig, out: str | Path, *, progress: bool = 
         "speed_mps": repr(v), "speed_kmh": repr(v * 3.6), "seed": str(config.seed), "synthesis": config.method,
         "dt_s": repr(dt), "fs_hz": repr(float(config.fs)), "f_band_hz": f"{config.f_band[0]!r},{config.f_band[1]!r}",
         "synthesis_band_rad_per_m": f"{profile.band[0]!r},{profile.band[1]!r}",
+        "synthesis_lines": str(int(profile.k.size)), "line_spacing_hz": repr(v / profile.period),
         "ramp_s": repr(float(config.ramp)), "settle_s": repr(float(config.settle)),
         "logged_from_s": repr(k_log0 * dt), "duration_s": repr(float(config.duration)),
         "integrator": f"{integ.scheme} rho_inf={integ.spectral_radius}", "n_dof": str(model.track.n),

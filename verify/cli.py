@@ -1,15 +1,222 @@
-"""The ``verify`` command line (placeholder until the verify package is written)."""
+"""The ``verify`` command line: the cross-validation harness's front door."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
-__all__ = ["main"]
+from freqsolver.cli import parse_sets
+from freqsolver.errors import ModelInputError
+from freqsolver.params import load_system
+
+__all__ = ["main", "build_parser"]
+
+PROG = "verify"
+
+_EPILOG = """examples:
+  verify run --out results                 # baseline, 250 km/h, fixed + moving (~2 min on 2 cores)
+  verify run --mode fixed --duration 30 --seed 3 --set track.fastener.c=1.2e5 --out r2
+  verify compare results/fixed.mcap --out again
+  verify report results
+  verify view results/fixed.mcap --save fixed.rrd
+  verify paper --out paper
+  verify regress
+
+Exit codes: 0 success (and fixed-mode validation passed), 1 validation or
+regression failed, 2 bad input.
+"""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``verify``."""
+    p = argparse.ArgumentParser(prog=PROG, formatter_class=_Formatter, epilog=_EPILOG,
+                                description="Cross-validate the frequency-domain solver against the Exudyn time-domain "
+                                            "twin: Welch PSDs of the logged signals against the analytic spectra, "
+                                            "with confidence intervals, a report, a Rerun recording and a verdict.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    r = sub.add_parser("run", formatter_class=_Formatter, help="run both solvers and compare (the main job)",
+                       description="Solve the spectra, simulate the twin, compare, and write DIR/ with the MCAP "
+                                   "log(s), report.html, summary.json, spectra.npz and recording.rrd.")
+    r.add_argument("--system", metavar="FILE", default=None, help="system TOML file (default: packaged baseline)")
+    r.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter by dotted key (repeatable)")
+    r.add_argument("--speed-kmh", type=float, default=250.0, help="vehicle speed [km/h]")
+    r.add_argument("--mode", choices=("fixed", "moving", "both"), default="both", help="time-model mode(s)")
+    r.add_argument("--duration", type=float, default=None,
+                   help="logged duration per mode [s] (default: fixed 60, moving 20)")
+    r.add_argument("--seed", type=int, default=1, help="irregularity seed")
+    r.add_argument("--method", choices=("random_phase", "gaussian"), default="random_phase", help="synthesis method")
+    r.add_argument("--fmin", type=float, default=1.0, help="lowest compared frequency [Hz]")
+    r.add_argument("--fmax", type=float, default=80.0, help="highest compared frequency [Hz]")
+    r.add_argument("--confidence", type=float, default=0.99, help="per-band confidence level")
+    r.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
+    r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    r.add_argument("--out", default="verify-results", metavar="DIR", help="results folder")
+
+    c = sub.add_parser("compare", formatter_class=_Formatter, help="compare existing MCAP log(s)",
+                       description="The same comparison for existing logs; the system, speed, seed and synthesis "
+                                   "method are read from each file's metadata.")
+    c.add_argument("logs", nargs="+", metavar="RUN.mcap")
+    c.add_argument("--confidence", type=float, default=0.99, help="per-band confidence level")
+    c.add_argument("--fmin", type=float, default=1.0, help="lowest compared frequency [Hz]")
+    c.add_argument("--fmax", type=float, default=80.0, help="highest compared frequency [Hz]")
+    c.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
+    c.add_argument("--out", default=None, metavar="DIR", help="results folder (default: next to the first log)")
+
+    rp = sub.add_parser("report", formatter_class=_Formatter, help="rebuild report.html from saved results")
+    rp.add_argument("dir", metavar="DIR")
+
+    v = sub.add_parser("view", formatter_class=_Formatter, help="write a Rerun recording of a log (and open the viewer)")
+    v.add_argument("log", metavar="RUN.mcap")
+    v.add_argument("--save", default=None, metavar="FILE.rrd", help="where to write the recording")
+
+    pa = sub.add_parser("paper", formatter_class=_Formatter, help="reproduce the paper's Figs 4-9 and check its claims")
+    pa.add_argument("--out", default="paper", metavar="DIR", help="output folder")
+
+    sub.add_parser("regress", formatter_class=_Formatter, help="compare a fresh baseline with the golden data",
+                   description="Solve the baseline and compare it with data/golden_baseline.npz; exit 1 on a difference.")
+    return p
+
+
+def _check_common(args) -> None:
+    if not (0.5 <= args.confidence < 1):
+        raise ModelInputError("--confidence", args.confidence, "must be in [0.5, 1)")
+    if not (0 < args.fmin < args.fmax):
+        raise ModelInputError("--fmin/--fmax", (args.fmin, args.fmax), "need 0 < fmin < fmax (Hz)")
+
+
+def _cmd_run(args) -> int:
+    from .pipeline import VerifyConfig, run_verification, summary_text
+
+    _check_common(args)
+    if not args.speed_kmh > 0:
+        raise ModelInputError("--speed-kmh", args.speed_kmh, "must be > 0")
+    system = load_system(args.system, parse_sets(args.sets))
+    modes = ("fixed", "moving") if args.mode == "both" else (args.mode,)
+    durations = {"fixed": 60.0, "moving": 20.0}
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ModelInputError("--duration", args.duration, "must be > 0 (s)")
+        durations = {m: args.duration for m in durations}
+    cfg = VerifyConfig(speed=args.speed_kmh / 3.6, modes=modes, durations=durations, seed=args.seed, method=args.method,
+                       f_range=(args.fmin, args.fmax), confidence=args.confidence, rrd=not args.no_rrd,
+                       progress=not args.no_progress)
+    summary = run_verification(system, cfg, args.out)
+    print(summary_text(summary))
+    print(f"results in {args.out}/ (report.html, summary.json, spectra.npz{', recording.rrd' if cfg.rrd else ''})")
+    return 0 if summary["exit"]["fixed_passed"] else 1
+
+
+def _cmd_compare(args) -> int:
+    from timesim.mcaplog import read_log
+
+    from .pipeline import compare_logs, finish, summary_text, system_from_log
+
+    _check_common(args)
+    logs = {}
+    for p in args.logs:
+        log = read_log(p)
+        mode = log.metadata.get("mode", "fixed")
+        if mode in logs:
+            raise ModelInputError("logs", p, f"two logs of mode {mode!r}; give at most one per mode")
+        logs[mode] = log
+    first = next(iter(logs.values()))
+    system = system_from_log(first)
+    speed = float(first.metadata["speed_mps"])
+    method = first.metadata.get("synthesis", "random_phase")
+    ne = int(first.metadata.get("elements_per_bay", 2))
+    out = Path(args.out) if args.out else Path(args.logs[0]).resolve().parent
+    out.mkdir(parents=True, exist_ok=True)
+    for mode, log in logs.items():  # the report and recording refer to the logs by name inside DIR
+        target = out / Path(log.path).name
+        if Path(log.path).resolve() != target.resolve():
+            import shutil
+
+            shutil.copyfile(log.path, target)
+    cmp = compare_logs(logs, system, speed, f_range=(args.fmin, args.fmax), confidence=args.confidence,
+                       method=method, ne=ne)
+    for mode, log in logs.items():
+        if log.partial:
+            print(f"{PROG}: warning: {log.path} is partial ({getattr(log, 'reason', 'no run_end record')})",
+                  file=sys.stderr)
+    summary = finish(out, system, speed, first.metadata.get("seed"), method, cmp, {}, rrd=not args.no_rrd, timings={},
+                     logs=logs)
+    print(summary_text(summary))
+    return 0 if summary["exit"]["fixed_passed"] else 1
+
+
+def _cmd_report(args) -> int:
+    from .report import build_report
+
+    d = Path(args.dir)
+    if not (d / "summary.json").exists():
+        raise ModelInputError("DIR", str(d), "must contain summary.json (from `verify run`, `compare` or `paper`)")
+    print(f"wrote {build_report(d)}")
+    return 0
+
+
+def _cmd_view(args) -> int:
+    from .rerunlog import view
+
+    print(f"wrote {view(args.log, save=args.save)}")
+    return 0
+
+
+def _cmd_paper(args) -> int:
+    from .paper import claims_table_text, evaluate_claims, write_paper
+    from .pipeline import FORMAT, write_outputs
+    from .report import build_report
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    paper = write_paper(out)
+    sfile = out / "summary.json"
+    if sfile.exists():
+        summary = json.loads(sfile.read_text())
+        summary["paper"] = paper
+        import numpy as np
+
+        with np.load(out / "spectra.npz", allow_pickle=False) as d:
+            spectra = {k: d[k] for k in d.files}
+    else:
+        from .pipeline import _versions
+
+        summary = {"format": FORMAT, "versions": _versions(), "system_toml": load_system().to_toml(),
+                   "speed_kmh": 250.0, "seed": None, "synthesis": None, "timings_s": {}, "modes": {},
+                   "moving_vs_fixed": {}, "paper": paper, "exit": {"fixed_passed": True}}
+        spectra = {}
+    write_outputs(out, summary, spectra)
+    build_report(out)
+    claims = paper["claims"]
+    from .paper import Claim
+
+    print(claims_table_text([Claim(**c) for c in claims]))
+    held = sum(1 for c in claims if c["holds"])
+    print(f"{held} of {len(claims)} claims hold on this model; figures and report.html in {out}/")
+    del evaluate_claims
+    return 0
+
+
+def _cmd_regress(args) -> int:
+    from .regress import compare_to_golden
+
+    rep = compare_to_golden()
+    print(rep.text())
+    return 0 if rep.passed else 1
+
+
+_COMMANDS = {"run": _cmd_run, "compare": _cmd_compare, "report": _cmd_report, "view": _cmd_view,
+             "paper": _cmd_paper, "regress": _cmd_regress}
 
 
 def main(argv=None) -> int:
-    """Parse the arguments and report that ``verify`` is not implemented yet.
+    """Run the ``verify`` command.
 
     Parameters
     ----------
@@ -19,15 +226,28 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        1 (not implemented); 0 for ``--help``; 2 for usage errors.
+        0 success, 1 validation/regression failed or a file could not be written, 2 bad input.
     """
-    parser = argparse.ArgumentParser(
-        prog="verify",
-        description="verify: not implemented yet (tracked in the verify issue). This placeholder "
-                    "accepts any arguments and exits with code 1 without writing anything.")
+    parser = build_parser()
     try:
-        parser.parse_known_args(argv)
+        args = parser.parse_args(argv)
     except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else 0
-    print("verify: not implemented yet (tracked in the verify issue)", file=sys.stderr)
-    return 1
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    try:
+        return _COMMANDS[args.command](args)
+    except ModelInputError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, FileExistsError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # unreadable or corrupt logs (LogFormatError)
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""Benchmark of ``verify``: the stages of a run and the post-processing budget.
+
+Run: ``python benchmarks/bench_verify.py [--quick] [--log RUN.mcap]``
+
+1. Makes (or takes) a 60 s, 2 kHz, all-channel fixed-mode log.
+2. Times the post-processing of it, stage by stage, median of several runs:
+   read (CRC-checked) + Welch + compare (incl. the transfer check) + report +
+   Rerun recording. Target: <= 5 s in all on the 2-core reference machine.
+3. With ``--full``: one whole ``verify run`` (both modes, default durations),
+   printing every stage's time and the frequency/time speed ratio.
+
+Benchmarks print; they never assert.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from freqsolver import load_system
+
+TARGET_POST = 5.0
+
+
+def make_log(path: Path, duration: float = 60.0) -> Path:
+    from timesim.run import RunConfig, run
+
+    run(load_system(), RunConfig(mode="fixed", duration=duration, seed=1), path, progress=False)
+    return path
+
+
+def post_process(log_path: Path, out: Path) -> dict[str, float]:
+    from timesim.mcaplog import read_log
+
+    from verify.pipeline import compare_logs, finish, system_from_log
+
+    t = {}
+    t0 = time.perf_counter()
+    log = read_log(log_path)
+    t["read"] = time.perf_counter() - t0
+    system = system_from_log(log)
+    cmp = compare_logs({"fixed": log}, system, float(log.metadata["speed_mps"]),
+                       method=log.metadata.get("synthesis", "random_phase"))
+    timings: dict = {}
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / log_path.name
+    if not target.exists():
+        target.write_bytes(log_path.read_bytes())
+    finish(out, system, float(log.metadata["speed_mps"]), 1, "random_phase", cmp, {}, rrd=True, timings=timings,
+           logs={"fixed": log})
+    t.update({k: timings[k] for k in ("freqsolver", "welch", "compare", "transfer", "report", "rrd") if k in timings})
+    t["total"] = sum(t.values())
+    return t
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="one repeat")
+    ap.add_argument("--log", type=Path, default=None, help="an existing 60 s log to post-process")
+    ap.add_argument("--full", action="store_true", help="also time one whole `verify run`")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        log = args.log
+        if log is None:
+            t0 = time.perf_counter()
+            log = make_log(tmp / "fixed.mcap")
+            print(f"made a 60 s fixed-mode log in {time.perf_counter() - t0:.1f} s")
+        reps = 1 if args.quick else 3
+        rows = [post_process(log, tmp / f"out{i}") for i in range(reps)]
+        keys = rows[0].keys()
+        med = {k: float(np.median([r[k] for r in rows])) for k in keys}
+        print(f"post-processing of a 60 s, 2 kHz, all-channel log (median of {reps}):")
+        for k in keys:
+            print(f"  {k:10s} {med[k]:7.3f} s")
+        flag = "PASS" if med["total"] <= TARGET_POST else f"MISS (x{med['total'] / TARGET_POST:.2f})"
+        print(f"  target <= {TARGET_POST} s: {flag}")
+        if args.full:
+            from verify.pipeline import VerifyConfig, run_verification
+
+            t0 = time.perf_counter()
+            summary = run_verification(load_system(), VerifyConfig(progress=False), tmp / "full")
+            total = time.perf_counter() - t0
+            print(f"whole `verify run` (fixed 60 s + moving 20 s): {total:.1f} s")
+            for k, v in summary["timings_s"].items():
+                print(f"  {k:16s} {v:7.2f} s")
+            for m, d in summary["modes"].items():
+                print(f"  {m}: {d['seconds_per_simulated_second']:.3f} s per simulated s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""End to end: a short `verify run` passes in fixed mode, and its outputs are complete.
+
+Short records (a few seconds) keep this in the suite's budget; the compared
+range starts at 4 Hz so that every third-octave band holds several Welch bins
+and enough segments (the production default is 60 s from 1 Hz).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from freqsolver import load_system
+from verify.cli import main
+from verify.pipeline import VerifyConfig, allowed_failures, run_verification
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("verify")
+    cfg = VerifyConfig(modes=("fixed", "moving"), durations={"fixed": 12.0, "moving": 3.0}, seed=2,
+                       f_range=(4.0, 80.0), progress=False)
+    summary = run_verification(load_system(), cfg, out)
+    return out, summary
+
+
+def test_fixed_mode_validation_passes(short_run):
+    out, summary = short_run
+    fixed = summary["modes"]["fixed"]
+    assert fixed["passed"], [(c, v["n_failed"]) for c, v in fixed["channels"].items() if not v["passed"]]
+    assert summary["exit"]["fixed_passed"]
+    # the RMS over the compared range agrees within its own interval for the key channels
+    for name in ("contact1.force", "rail1.acc", "bogie1.bounce.acc", "wheelset2.bounce.acc"):
+        c = fixed["channels"][name]
+        assert c["rms_ratio_ci"][0] <= 1.0 <= c["rms_ratio_ci"][1], (name, c["rms_ratio"], c["rms_ratio_ci"])
+
+
+def test_transfer_functions_agree_tightly(short_run):
+    """The log's own input as reference removes its sampling scatter: the solvers agree
+    to ~1 % where the coherence is high (leakage bias of the estimator remains)."""
+    _, summary = short_run
+    tr = summary["modes"]["fixed"]["transfer"]
+    for name in ("contact1.force", "rail1.acc", "sleeper1.acc", "wheelset1.bounce.acc", "bogie1.bounce.acc"):
+        assert abs(tr[name]["median_abs_ratio"] - 1) < 0.01, (name, tr[name])
+        assert tr[name]["p95_phase_rad"] < 0.05, (name, tr[name])
+
+
+def test_outputs_exist_and_are_consistent(short_run):
+    out, summary = short_run
+    for f in ("fixed.mcap", "moving.mcap", "summary.json", "spectra.npz", "report.html", "recording.rrd"):
+        assert (out / f).exists() and (out / f).stat().st_size > 0, f
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["format"] == "railvib-verify/1" and set(on_disk["modes"]) == {"fixed", "moving"}
+    with np.load(out / "spectra.npz", allow_pickle=False) as d:
+        assert "analytic/contact1.force" in d.files and "fixed/contact1.force/psd" in d.files
+        assert "moving/rail1.acc/ci_hi" in d.files
+    mvf = summary["moving_vs_fixed"]
+    assert "contact1.force" in mvf and isinstance(mvf["contact1.force"]["statement"], str)
+    for key in ("freqsolver", "timesim_fixed", "read", "welch", "compare", "report", "rrd"):
+        assert key in summary["timings_s"], key
+
+
+def test_allowed_failures_is_the_binomial_quantile():
+    from scipy import stats
+
+    k = allowed_failures(20, 0.99)
+    assert stats.binom.sf(k, 20, 0.01) <= 1e-4 < stats.binom.sf(k - 1, 20, 0.01)
+
+
+def test_compare_and_report_commands(short_run, tmp_path, capsys):
+    out, _ = short_run
+    assert main(["compare", str(out / "fixed.mcap"), "--fmin", "4", "--no-rrd", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "report.html").exists()
+    assert main(["report", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "fixed mode: PASS" in text
+
+
+@pytest.mark.parametrize("argv,fragment", [
+    (["run", "--speed-kmh", "-1"], "--speed-kmh"),
+    (["run", "--confidence", "1.5"], "--confidence"),
+    (["run", "--fmin", "50", "--fmax", "10"], "fmin"),
+    (["run", "--set", "vehicle.carbody.mass=0"], "vehicle.carbody.mass"),
+    (["compare", "nope.mcap"], "nope.mcap"),
+    (["report", "/nonexistent-dir"], "summary.json"),
+])
+def test_bad_input_exit_2(argv, fragment, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "Traceback" not in err
+
+
+def test_regress_command(capsys):
+    assert main(["regress"]) == 0
+    assert "PASS" in capsys.readouterr().out

@@ -1,0 +1,350 @@
+"""The Rerun recording (``verify.rerunlog``), checked headlessly.
+
+Real short timesim logs (fixed and moving) are turned into ``.rrd`` files; the
+files are checked with ``rerun rrd verify`` and read back with
+``rerun.chunk.RrdReader``: entities, exact integer-ns sample times, bit-exact
+values, the decimated animation and its exaggeration, images, notes and the
+stored blueprint. No viewer is started.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import zlib
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from freqsolver import load_system
+from freqsolver.channels import group
+from timesim.mcaplog import Signal, SignalLog, read_log
+from timesim.run import RunConfig, run
+from verify import rerunlog
+from verify.rerunlog import Geometry, anim_stride, view, write_recording
+
+from rerun.chunk import RrdReader
+
+
+def _png(width=4, height=3, rgb=(200, 30, 30)) -> bytes:
+    """A minimal valid PNG (8-bit RGB), written by hand."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    raw = b"".join(b"\x00" + bytes(rgb) * width for _ in range(height))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+PNG_A, PNG_B = _png(), _png(6, 5, (10, 200, 10))
+
+
+def _rerun_cli() -> str | None:
+    here = Path(sys.executable).parent / "rerun"
+    return str(here) if here.exists() else shutil.which("rerun")
+
+
+class Readback:
+    """An ``.rrd`` file read back: per entity, static components and temporal chunks."""
+
+    def __init__(self, path: Path):
+        reader = RrdReader(path)
+        self.recordings = reader.recordings()
+        self.blueprints = reader.blueprints()
+        self.static: dict[str, dict] = defaultdict(dict)
+        self.temporal: dict[str, list] = defaultdict(list)
+        for ch in reader.stream():
+            rb = ch.to_record_batch()
+            if ch.is_static:
+                for name in rb.schema.names:
+                    if name != "rerun.controls.RowId":
+                        self.static[ch.entity_path][name] = rb.column(name)
+            else:
+                self.temporal[ch.entity_path].append(rb)
+        self.blueprint_rows = []
+        for bp in self.blueprints:
+            for ch in reader.stream(store=bp):
+                self.blueprint_rows.append((ch.entity_path, ch.to_record_batch()))
+
+    @property
+    def entities(self) -> set[str]:
+        return set(self.static) | set(self.temporal)
+
+    def times(self, entity: str) -> np.ndarray:
+        """The ``time`` index of an entity's temporal rows [ns], in order."""
+        parts = sorted(self.temporal[entity], key=lambda rb: rb.column("time")[0].value)
+        return np.concatenate([rb.column("time").cast("int64").to_numpy() for rb in parts])
+
+    def component(self, entity: str, name: str, width: int | None = None) -> np.ndarray:
+        """A temporal component, one row per time, flattened per row (width values each; None: all)."""
+        parts = sorted(self.temporal[entity], key=lambda rb: rb.column("time")[0].value)
+        flat = []
+        for rb in parts:
+            col = rb.column(name)
+            while hasattr(col, "flatten"):
+                col = col.flatten()
+            flat.append(col.to_numpy(zero_copy_only=False))
+        rows = sum(rb.num_rows for rb in parts)
+        return np.concatenate(flat).reshape(rows, -1 if width is None else width)
+
+    def view_classes(self) -> list[tuple[str, str]]:
+        out = []
+        for _, rb in self.blueprint_rows:
+            if "ViewBlueprint:class_identifier" in rb.schema.names:
+                cls = rb.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
+                name = (rb.column("ViewBlueprint:display_name").to_pylist()[0][0]
+                        if "ViewBlueprint:display_name" in rb.schema.names else "")
+                out.append((cls, name))
+        return out
+
+
+# ----------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rrlogs")
+    system = load_system()
+    run(system, RunConfig(mode="fixed", seed=3, duration=1.0, ramp=0.2, settle=0.3), d / "fixed.mcap", progress=False)
+    run(system, RunConfig(mode="moving", seed=3, duration=0.25, ramp=0.1, settle=0.15), d / "moving.mcap",
+        progress=False)
+    return {"fixed": read_log(d / "fixed.mcap"), "moving": read_log(d / "moving.mcap"), "dir": d}
+
+
+@pytest.fixture(scope="module")
+def fixed_rrd(logs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("rrd") / "recording.rrd"
+    images = {"fixed/contact1.force": PNG_A, "fixed/carbody.bounce.acc": PNG_B, "moving/contact1.force": PNG_B}
+    texts = {"summary": "# Summary\n\nall bands pass"}
+    got = write_recording(logs["fixed"], out, psd_images=images, texts=texts)
+    assert got == out
+    return out, Readback(out), images, texts
+
+
+# ----------------------------------------------------------------------------- tests
+
+
+def test_rrd_verify_accepts_the_file(fixed_rrd):
+    cli = _rerun_cli()
+    if cli is None:
+        pytest.skip("rerun CLI not found")
+    path = fixed_rrd[0]
+    res = subprocess.run([cli, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert not path.with_name(path.name + ".part").exists()
+
+
+def test_expected_entities_and_blueprint(fixed_rrd, logs):
+    _, rb, images, texts = fixed_rrd
+    log = logs["fixed"]
+    assert len(rb.recordings) == 1 and rb.recordings[0].application_id == "railvib"
+    groups = {group(c) for c in log.channels}
+    assert groups == {"carbody", "bogie1", "bogie2", "wheelset", "rail", "sleeper", "ballast", "irregularity",
+                      "contact"}
+    for g in groups:
+        assert f"/signals/{g}" in rb.temporal, g
+        names = rb.static[f"/signals/{g}"]["SeriesLines:names"].to_pylist()[0]
+        assert names == [c for c in log.channels if group(c) == g]
+        units = rb.static[f"/signals/{g}"]["unit"].to_pylist()[0]
+        assert units == [log.signal(c).unit for c in names]
+    for part in ("carbody", "bogie1", "bogie2", "wheelset1", "wheelset2", "wheelset3", "wheelset4"):
+        assert "Transform3D:translation" in rb.static[f"/scene/vehicle/{part}"]  # nominal pose
+        assert "Boxes3D:half_sizes" in rb.static[f"/scene/vehicle/{part}/body"]
+        assert f"/scene/vehicle/{part}/body" in rb.temporal
+    for e in ("rail", "irregularity", "logged_sleepers", "logged_ballast"):
+        assert f"/scene/track/{e}" in rb.temporal, e
+    assert "Boxes3D:centers" in rb.static["/scene/track/sleepers"]
+    for name, data in images.items():
+        blob = rb.static[f"/psd/{name}"]["EncodedImage:blob"]
+        while hasattr(blob, "flatten"):
+            blob = blob.flatten()
+        assert bytes(blob.to_numpy(zero_copy_only=False).astype(np.uint8)) == data
+        assert rb.static[f"/psd/{name}"]["EncodedImage:media_type"].to_pylist()[0] == ["image/png"]
+    assert rb.static["/notes/summary"]["TextDocument:text"].to_pylist()[0] == [texts["summary"]]
+    about = rb.static["/notes/recording"]["TextDocument:text"].to_pylist()[0][0]
+    assert "exaggerated x200" in about and "fixed" in about
+    # the blueprint is stored, with the time-series, 3D, image and text views
+    assert len(rb.blueprints) == 1
+    classes = rb.view_classes()
+    kinds = {c for c, _ in classes}
+    assert {"TimeSeries", "3D", "2D", "TextDocument"} <= kinds
+    ts_names = {n for c, n in classes if c == "TimeSeries"}
+    assert {"contact", "carbody: acceleration", "rail: displacement"} <= ts_names
+    assert sorted(n for c, n in classes if c == "2D") == ["carbody.bounce.acc", "contact1.force", "contact1.force"]
+    grids = [rb for _, rb in rb.blueprint_rows if "ContainerBlueprint:display_name" in rb.schema.names]
+    names = {r.column("ContainerBlueprint:display_name").to_pylist()[0][0] for r in grids}
+    assert {"Time series", "PSD", "fixed", "moving", "Notes"} <= names  # one image grid per mode
+    overrides = [p for p, _ in rb.blueprint_rows if "/overrides/signals/carbody/visualizers" in p]
+    assert overrides, "per-quantity views hide the other series through visible_series overrides"
+
+
+@pytest.mark.parametrize("name", ["contact1.force", "carbody.bounce.acc", "rail3.disp", "irregularity4.acc",
+                                  "bogie2.pitch.vel", "ballast1.disp"])
+def test_time_series_round_trip_exactly(fixed_rrd, logs, name):
+    _, rb, _, _ = fixed_rrd
+    sig = logs["fixed"].signal(name)
+    entity = f"/signals/{group(name)}"
+    names = rb.static[entity]["SeriesLines:names"].to_pylist()[0]
+    t = rb.times(entity)
+    assert t.size == len(sig) == 2000
+    assert t[0] == sig.t0_ns == 500_000_000
+    assert t[-1] == sig.end_ns - sig.dt_ns == 1_499_500_000
+    assert np.array_equal(t, sig.time_ns())
+    vals = rb.component(entity, "Scalars:scalars", width=len(names))[:, names.index(name)]
+    assert vals.dtype == np.float64
+    assert np.array_equal(vals, sig.values)  # bit-exact float64
+
+
+def test_animation_is_decimated_and_exaggerated(logs, tmp_path):
+    log = logs["fixed"]
+    E, rate = 150.0, 25.0
+    out = write_recording(log, tmp_path / "anim.rrd", exaggeration=E, max_anim_rate_hz=rate)
+    rb = Readback(out)
+    sig = log.signal("carbody.bounce.disp")
+    stride = anim_stride(sig.dt_ns, rate)
+    assert stride == 80  # 2000 Hz -> 25 frames per simulated second
+    n_frames = math.ceil(len(sig) / stride)
+    idx = np.arange(0, len(sig), stride)
+    ent = "/scene/vehicle/carbody/body"
+    t = rb.times(ent)
+    assert t.size == n_frames == 25
+    assert np.array_equal(t, sig.t0_ns + idx * sig.dt_ns)
+    trans = rb.component(ent, "Transform3D:translation", 3)
+    np.testing.assert_allclose(trans[:, 2], E * sig.values[idx], rtol=1e-6, atol=1e-9)  # float32 in Rerun
+    assert np.all(trans[:, :2] == 0)
+    # pitch: a rotation about y by -E * beta (nose-up positive lifts the +x end)
+    quat = rb.component(ent, "Transform3D:quaternion", 4)
+    beta = log.signal("carbody.pitch.disp").values[idx]
+    np.testing.assert_allclose(quat[:, 1], np.sin(-E * beta / 2), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(quat[:, 3], np.cos(-E * beta / 2), rtol=1e-6)
+    assert rb.times("/scene/vehicle/wheelset3/body").size == n_frames
+    z3 = rb.component("/scene/vehicle/wheelset3/body", "Transform3D:translation", 3)[:, 2]
+    np.testing.assert_allclose(z3, E * log.signal("wheelset3.bounce.disp").values[idx], rtol=1e-6, atol=1e-9)
+    # the rail line passes through E * rail_j.disp under each wheel (two rails per frame)
+    geo = Geometry.from_toml(log.metadata["system_toml"])
+    x = geo.rail_x()
+    pts = rb.component("/scene/track/rail", "LineStrips3D:strips").reshape(n_frames, 2, x.size, 3)
+    for j, xw in enumerate(geo.wheel_x, start=1):
+        k = int(np.argmin(np.abs(x - xw)))
+        assert abs(x[k] - xw) < 1e-9
+        for side in range(2):
+            np.testing.assert_allclose(pts[:, side, k, 2], E * log.signal(f"rail{j}.disp").values[idx],
+                                       rtol=1e-5, atol=1e-9)
+    # the full-rate time series is untouched by the decimation
+    assert rb.times("/signals/carbody").size == len(sig)
+    assert "x150" in rb.static["/notes/recording"]["TextDocument:text"].to_pylist()[0][0]
+
+
+def test_moving_mode_log(logs, tmp_path):
+    log = logs["moving"]
+    assert not any(c.startswith(("sleeper", "ballast")) for c in log.channels)
+    out = write_recording(log.path, tmp_path / "moving.rrd")  # a path is accepted too
+    rb = Readback(out)
+    assert {e for e in rb.entities if e.startswith("/signals/")} == {f"/signals/{group(c)}" for c in log.channels}
+    assert not any("sleeper" in e or "ballast" in e for e in rb.entities)
+    sig = log.signal("contact2.force")
+    names = rb.static["/signals/contact"]["SeriesLines:names"].to_pylist()[0]
+    assert np.array_equal(rb.times("/signals/contact"), sig.time_ns())
+    assert np.array_equal(rb.component("/signals/contact", "Scalars:scalars", 4)[:, names.index("contact2.force")],
+                          sig.values)
+    assert rb.times("/scene/vehicle/carbody/body").size == math.ceil(len(sig) / 40)
+    assert "moving" in rb.static["/notes/recording"]["TextDocument:text"].to_pylist()[0][0]
+    cli = _rerun_cli()
+    if cli is not None:
+        res = subprocess.run([cli, "rrd", "verify", str(out)], capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stdout + res.stderr
+
+
+def _synthetic_log(tmp_path, channels: dict[str, tuple[int, int, np.ndarray]]) -> SignalLog:
+    sigs = {c: Signal(c, t0, dt, np.asarray(v, float), "m", "disp") for c, (t0, dt, v) in channels.items()}
+    return SignalLog(path=tmp_path / "synthetic.mcap", metadata={"mode": "fixed"}, end=None, partial=True,
+                     reason="synthetic", channels=tuple(sigs), units={c: "m" for c in sigs}, signals=sigs)
+
+
+def test_group_without_common_time_base_gets_one_entity_per_channel(tmp_path):
+    rng = np.random.default_rng(0)
+    log = _synthetic_log(tmp_path, {
+        "rail1.disp": (0, 1_000_000, rng.standard_normal(30)),
+        "rail2.disp": (5_000_000, 1_000_000, rng.standard_normal(20)),
+        "carbody.bounce.disp": (0, 1_000_000, rng.standard_normal(30)),
+    })
+    rb = Readback(write_recording(log, tmp_path / "mixed.rrd"))
+    for c in ("rail1.disp", "rail2.disp"):
+        e = f"/signals/rail/{c}"
+        assert np.array_equal(rb.times(e), log.signal(c).time_ns())
+        assert np.array_equal(rb.component(e, "Scalars:scalars", 1)[:, 0], log.signal(c).values)
+    assert "/signals/carbody" in rb.temporal
+    assert "partial" in rb.static["/notes/recording"]["TextDocument:text"].to_pylist()[0][0]
+
+
+def test_empty_log_still_writes_a_valid_recording(tmp_path):
+    rb = Readback(write_recording(_synthetic_log(tmp_path, {}), tmp_path / "empty.rrd"))
+    assert "/notes/recording" in rb.static and "/scene/vehicle/carbody/body" in rb.static
+    assert not [e for e in rb.entities if e.startswith("/signals")]
+
+
+def test_write_is_atomic_and_inputs_are_checked(logs, tmp_path, monkeypatch):
+    out = tmp_path / "r.rrd"
+    with pytest.raises(ValueError, match="PNG"):
+        write_recording(logs["fixed"], out, psd_images={"x": b"not an image"})
+    with pytest.raises(ValueError, match="reserved"):
+        write_recording(logs["fixed"], out, texts={"recording": "x"})
+    for bad in ({"exaggeration": 0.0}, {"exaggeration": float("nan")}, {"max_anim_rate_hz": -1.0}):
+        with pytest.raises(ValueError):
+            write_recording(logs["fixed"], out, **bad)
+
+    def boom(*a, **k):
+        raise RuntimeError("killed mid-write")
+
+    monkeypatch.setattr(rerunlog, "_log_vehicle", boom)
+    with pytest.raises(RuntimeError):
+        write_recording(logs["fixed"], out)
+    assert not out.exists() and not out.with_name(out.name + ".part").exists()
+
+
+def test_geometry_from_the_system_toml(logs):
+    geo = Geometry.from_toml(logs["fixed"].metadata["system_toml"])
+    assert (geo.lc, geo.lt, geo.radius, geo.sleeper_spacing, geo.wheel1_offset) == (17.5, 2.5, 0.4575, 0.6, 0.3)
+    k_series = 1 / (1 / 6.5e7 + 1 / 1.3775e8 + 1 / 7.75e7)  # fastener, ballast, subgrade in series per sleeper
+    assert geo.beta == pytest.approx((k_series / 0.6 / (4 * 2.059e11 * 3.217e-5)) ** 0.25, rel=1e-12)
+    assert 1.1 < geo.beta < 1.2  # ~1.15 1/m
+    np.testing.assert_allclose(geo.wheel_x, [0.3, -2.2, -17.2, -19.7])
+    np.testing.assert_allclose(geo.wheel_x - geo.sleeper_x, [0.3, 0.2, 0.2, 0.1], atol=1e-12)
+    np.testing.assert_allclose(geo.influence(geo.wheel_x), np.eye(4), atol=1e-12)
+    assert Geometry.from_toml(None) == Geometry()
+
+
+@pytest.mark.parametrize("dt_ns, rate, k", [(500_000, 50.0, 40), (500_000, 2000.0, 1), (500_000, 5000.0, 1),
+                                            (500_000, 30.0, 67), (333_333, 50.0, 61), (1_000_000, 0.5, 2000)])
+def test_anim_stride_is_the_smallest_within_the_rate(dt_ns, rate, k):
+    assert anim_stride(dt_ns, rate) == k
+    assert 1e9 / (k * dt_ns) <= rate * (1 + 1e-12)
+    assert k == 1 or 1e9 / ((k - 1) * dt_ns) > rate
+
+
+def test_view_opens_the_viewer_only_with_a_display(logs, tmp_path, monkeypatch):
+    calls = []
+
+    class FakePopen:
+        def __init__(self, cmd, **kw):
+            calls.append(cmd)
+
+    monkeypatch.setattr(rerunlog.subprocess, "Popen", FakePopen)
+    log = logs["moving"]
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    p = view(log, save=tmp_path / "a.rrd")
+    assert p == tmp_path / "a.rrd" and p.exists() and calls == []
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert view(log, save=tmp_path / "b.rrd", spawn=False).exists() and calls == []
+    p = view(log, save=tmp_path / "c.rrd")
+    assert len(calls) == 1 and calls[0][-1] == str(p) and "rerun" in " ".join(calls[0])
+    p = view(log)  # no --save: a kept temporary file
+    assert p.exists() and p.name == "recording.rrd" and len(calls) == 2
+    shutil.rmtree(p.parent)

@@ -1,0 +1,875 @@
+"""Band-by-band comparison of Welch estimates with analytic PSDs, with intervals right for the synthesis.
+
+The test
+--------
+For each band the *realised* band of the estimate (bins with centres in
+``[f1, f2)``, spanning ``[f_lo, f_hi]``, :func:`verify.bands.band_bins`) gives
+the estimated power ``P = sum psd df`` and the analytic power
+``P_ana = int_{f_lo}^{f_hi} S_ana df`` (:func:`verify.bands.integrate_loglog`).
+Under the hypothesis H0 "the log's true spectrum is ``S_ana``" the estimator's
+mean ``mu`` and variance ``V`` are computed (below), and ``P / mu`` is
+approximated by ``chi^2_nu / nu`` with ``nu = 2 mu^2 / V`` (a scaled chi-square
+matched in mean and variance: Satterthwaite). The band passes when the ratio
+``P / P_ana`` lies in the acceptance region
+``b [chi2_{nu,a/2} / nu, chi2_{nu,1-a/2} / nu]``, ``b = mu / P_ana``,
+``a = 1 - confidence``. Inverted, that is the interval reported for the true-to-analytic ratio,
+
+    ci = (P / P_ana) / b * [nu / chi2_{nu,1-a/2}, nu / chi2_{nu,a/2}],
+
+and the band passes when ``ci`` contains 1, i.e. when the analytic band power
+lies inside the estimate's interval. ``b`` is the estimator's own expectation
+under H0 relative to the exact integral: leakage through the window (bins
+near a deep notch or a band edge next to a strong peak), typically within
+1e-3 of 1 and reported as ``expected_ratio``.
+
+Moments under H0 for the two synthesis methods
+----------------------------------------------
+A logged response of the time twin is a sum of lines at ``f_k = k df_L``
+(``df_L = v dOmega / 2 pi``, the metadata's ``line_spacing_hz``) with line
+variances ``u_k = S(f_k) df_L`` and independent phases. Segment ``s`` (start
+``tau_s = s step / fs``) has at bin ``j`` the DFT
+``X_sj = sum_k a_k e^{i w_k tau_s} W(j - f_k/df)`` (``a_k`` the complex half
+amplitude, ``E|a_k|^2 = u_k / 2``; ``W`` the window's DTFT,
+:func:`verify.welch.window_response`; the negative-frequency images, which
+matter only within a few bins of DC, are left out). The band power is the
+quadratic form ``P = sum_{k,l} a_k conj(a_l) M_kl`` with
+
+    M_kl = c D(f_k - f_l) G_kl,  c = 2 / (N sum w^2 K),
+    D(df) = sum_{s=0}^{K-1} e^{2 pi i df tau_s}   (|D|^2 = sin^2(K x/2) / sin^2(x/2), x = 2 pi df step/fs),
+    G_kl = sum_{j in band} W(j - r_k) conj(W(j - r_l)),  r_k = f_k / df.
+
+``mu = sum_k u_k B(f_k)`` with the band kernel ``B(f) = sum_{j in band} |W(j - f/df)|^2 / (N sum w^2)``
+(1 inside the band, falling to 0 over ~2 bins at its edges) for both methods. The variances:
+
+* **random phase** (``a_k = sqrt(u_k/2) e^{i phi_k}``, ``phi_k`` uniform):
+  ``E[a_k a_l* a_m* a_n]`` is non-zero only for ``{k, n} = {l, m}``, and ``|a_k|^4``
+  is deterministic, so
+  ``V_rp = sum_{k != l} (u_k u_l / 4) |M_kl|^2``;
+* **Gaussian** (circular complex normal ``a_k``, ``E|a_k|^4 = 2 (E|a_k|^2)^2``):
+  ``V_g = V_rp + sum_k (u_k B(f_k))^2``.
+
+So random phase has the Gaussian variance less the sum of the squared line
+contributions to the mean. When the record spans about one period of the
+synthesis (``T ~ 1/df_L``, as in the time twin's logs) the two terms nearly
+cancel and ``V_rp`` is ~0.1 ``V_g`` (the ~0.09 measured for single bins in
+``tests/timesim/test_irregularity.py``); when the record is much shorter than
+the period, neighbouring lines are unresolved and ``V_rp -> V_g``. Because the
+result is a small difference it is computed exactly, line by line: ``G_kl``
+vanishes unless two lines share a bin within ``LEAK_BINS`` bins of the band, so
+only ``|k - l| <= (2 LEAK_BINS + 1) df / df_L`` is summed (lines more than
+``LEAK_BINS`` bins away from every band bin are left out: for Hann their
+``|W|^2`` is below 2e-6 of the peak). Cost: ~``n_lines x 2 LEAK_BINS df/df_L``
+per band, cached per (settings, band, line spacing): ~0.1 s for all 1/3-octave
+bands of a 60 s, 2 kHz log once, then ~1 ms per channel.
+
+* **Gaussian without line spacing** (``line_spacing_hz=None``: a continuous
+  spectrum) uses the Gaussian formula on quadrature lines finer than the
+  reciprocal of the analysed span (:func:`continuum_spacing`). This is exact
+  for the continuous process, including peaks narrower than the window's
+  bandwidth and correlation beyond the segment overlap. The locally-white
+  shortcut ``df^2 sum_{j,j'} S_j S_j' kappa(j - j')`` (:func:`verify.bands.band_dof`)
+  is 20 % low in variance for a band holding a resonance two bins wide.
+
+The chi-square shape matched to (mu, V) is the standard Satterthwaite
+approximation; its coverage is checked over many seeds for both methods in
+``tests/verify/test_compare.py`` (``interval="montecarlo"`` is an independent
+alternative: the quantiles of the estimator over ``n_mc`` synthetic
+random-phase or Gaussian logs with the same lines, settings and bands).
+
+The analytic PSD
+----------------
+``(f_ana, psd_ana)`` is interpolated log-log; it must cover every realised
+band, and should cover ``LEAK_BINS + 1`` bins beyond the compared range
+(:func:`analysis_frequencies` gives a suitable grid): outside its range the
+spectrum is taken as zero (for random phase also outside ``line_band_hz``,
+the synthesis band, when given).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Callable, Mapping
+
+import numpy as np
+import scipy.fft as sfft
+import scipy.stats as st
+from scipy import sparse
+from numpy.lib.stride_tricks import sliding_window_view
+
+from freqsolver.errors import ModelInputError
+
+from .bands import Band, as_band, band_bins, integrate_loglog, interp_loglog, third_octave_bands, user_bands
+from .welch import SpectralEstimate, WelchSettings, n_segments, settings_for, welch, window_response
+
+__all__ = [
+    "METHODS",
+    "LEAK_BINS",
+    "BandComparison",
+    "ChannelComparison",
+    "Comparison",
+    "BandMoments",
+    "band_moments",
+    "continuum_spacing",
+    "analysis_frequencies",
+    "compare_channel",
+    "compare_log",
+    "min_pass_rate_for",
+]
+
+METHODS = ("gaussian", "random_phase")
+INTERVALS = ("exact", "montecarlo")
+# bins either side of a band whose lines/leakage are included in the moments (Hann |W|^2 < 2e-6 of its peak beyond)
+LEAK_BINS = 6
+# analytic grid points per bin when no line spacing is given (analysis_frequencies)
+_SUB = 16
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class BandComparison:
+    """One band of a channel's comparison.
+
+    Attributes
+    ----------
+    band : Band
+        The nominal band.
+    power_est : float
+        Estimated band power ``sum psd df`` over the realised band [unit^2].
+    power_ana : float
+        Analytic band power over the realised span ``[f_lo, f_hi]`` [unit^2].
+    ratio : float
+        ``power_est / power_ana``.
+    ci_lo, ci_hi : float
+        Interval of the true-to-analytic power ratio at the chosen confidence
+        (module docstring); the band passes when it contains 1.
+    passed : bool
+        ``ci_lo <= 1 <= ci_hi``.
+    dof : float
+        Equivalent dof ``nu = 2 mu^2 / V`` of the band power for the method.
+    f_lo, f_hi : float
+        Realised span of the band's bins [Hz].
+    n_bins : int
+        Number of Welch bins in the band.
+    expected_ratio : float
+        ``b = mu / power_ana``: the estimator's expectation under H0 relative
+        to the analytic integral (leakage), already folded into the interval.
+    """
+
+    band: Band
+    power_est: float
+    power_ana: float
+    ratio: float
+    ci_lo: float
+    ci_hi: float
+    passed: bool
+    dof: float
+    f_lo: float = float("nan")
+    f_hi: float = float("nan")
+    n_bins: int = 0
+    expected_ratio: float = 1.0
+
+
+@dataclass(frozen=True)
+class ChannelComparison:
+    """A channel's comparison: per-band results and overall figures.
+
+    Attributes
+    ----------
+    channel : str
+        Channel name.
+    bands : tuple of BandComparison
+        Per-band results, in the order of the bands given.
+    pass_rate : float
+        Fraction of bands that pass.
+    rms_est, rms_ana : float
+        RMS over the compared range (realised bins of ``f_range``) of the
+        estimate and of the analytic PSD [unit].
+    rms_ratio : float
+        ``rms_est / rms_ana``.
+    rms_ratio_ci : tuple of float
+        Interval of the true-to-analytic RMS ratio (square root of the power
+        ratio interval of the whole range, same method and confidence).
+    log_spectral_distance_db : float
+        RMS over the range's bins of ``10 log10(psd / S_ana(f_j))`` [dB]
+        (bins where either is 0 are left out).
+    passed : bool
+        ``pass_rate >= min_pass_rate`` (bands only; the RMS interval is
+        reported in ``rms_passed``).
+    method : str
+        Synthesis method the intervals are for.
+    confidence : float
+        Confidence level of the intervals.
+    f_range : tuple of float
+        Realised span of the RMS / log-spectral-distance range [Hz].
+    min_pass_rate : float
+        Pass-rate threshold used.
+    rms_passed : bool
+        Whether ``rms_ratio_ci`` contains 1.
+    """
+
+    channel: str
+    bands: tuple
+    pass_rate: float
+    rms_est: float
+    rms_ana: float
+    rms_ratio: float
+    rms_ratio_ci: tuple
+    log_spectral_distance_db: float
+    passed: bool
+    method: str = "gaussian"
+    confidence: float = 0.99
+    f_range: tuple = (float("nan"), float("nan"))
+    min_pass_rate: float = 1.0
+    rms_passed: bool = True
+
+    @property
+    def failed_bands(self) -> tuple:
+        """The :class:`BandComparison` entries that did not pass."""
+        return tuple(b for b in self.bands if not b.passed)
+
+    def table(self) -> str:
+        """Plain-text table of every band (fc, span, ratio, interval, dof, verdict).
+
+        Returns
+        -------
+        str
+        """
+        return format_band_table(self.bands, header=f"{self.channel or 'channel'} ({self.method}, "
+                                                    f"{100 * self.confidence:g} %)")
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A whole log's comparison.
+
+    Attributes
+    ----------
+    mode : str
+        Label of the run (``"fixed"`` or ``"moving"``; free text).
+    channels : Mapping of str to ChannelComparison
+        Per-channel results, in the order of the signals.
+    confidence : float
+        Confidence level.
+    method : str
+        Synthesis method the intervals are for.
+    f_range : tuple of float
+        Compared range asked for [Hz].
+    passed : bool
+        Every channel passed.
+    settings : WelchSettings or None
+        Welch settings used.
+    """
+
+    mode: str
+    channels: Mapping
+    confidence: float
+    method: str
+    f_range: tuple
+    passed: bool
+    settings: WelchSettings | None = None
+
+    @property
+    def pass_rate(self) -> float:
+        """Fraction of all (channel, band) pairs that pass."""
+        n = sum(len(c.bands) for c in self.channels.values())
+        k = sum(sum(b.passed for b in c.bands) for c in self.channels.values())
+        return k / n if n else float("nan")
+
+
+def format_band_table(bands, header: str = "") -> str:
+    """Plain-text table of band comparisons.
+
+    Parameters
+    ----------
+    bands : sequence of BandComparison
+        Rows.
+    header : str
+        First line (omitted if empty).
+
+    Returns
+    -------
+    str
+    """
+    lines = [header] if header else []
+    lines.append(f"{'fc [Hz]':>8} {'span [Hz]':>17} {'bins':>5} {'ratio':>8} {'interval':>19} {'dof':>9}  verdict")
+    for b in bands:
+        lines.append(f"{b.band.nominal:>8g} {b.f_lo:>8.3f}-{b.f_hi:<8.3f} {b.n_bins:>5d} {b.ratio:>8.4f} "
+                     f"[{b.ci_lo:>7.4f}, {b.ci_hi:>7.4f}] {b.dof:>9.4g}  {'pass' if b.passed else 'FAIL'}")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- kernels
+@dataclass(frozen=True, eq=False)
+class _LineKernel:
+    f: np.ndarray       # (L,) line frequencies [Hz]
+    mean_w: np.ndarray  # (L,) band kernel B(f_k)
+    Q: np.ndarray       # (L, Lb+1): Q[k, 0] = B_k^2, Q[k, d] = (c^2/4) |D_d|^2 |G_{k,k+d}|^2
+
+
+@lru_cache(maxsize=256)
+def _line_kernel(settings: WelchSettings, K: int, j_lo: int, j_hi: int, df_lines: float,
+                 f_min: float, f_max: float) -> _LineKernel:
+    """Band kernel and banded |M_kl|^2 of the lines within LEAK_BINS (+1) bins of bins j_lo..j_hi."""
+    N, fs, step = settings.nperseg, float(settings.fs), settings.step
+    df = fs / N
+    J = LEAK_BINS
+    w = settings.window_array()
+    E = N * float(np.sum(w**2))
+    lo = max(f_min, (j_lo - J - 1) * df, df_lines)
+    hi = min(f_max, (j_hi + J + 1) * df, fs / 2)
+    k0 = max(1, math.ceil(lo / df_lines * (1 - 1e-12)))
+    k1 = math.floor(hi / df_lines * (1 + 1e-12))
+    if k1 < k0:
+        z = np.zeros(0)
+        return _LineKernel(z, z, np.zeros((0, 1)))
+    f = np.arange(k0, k1 + 1) * df_lines
+    r = f / df
+    L = f.size
+    # W(j - r_k) for the 2J + 2 bins around each line that lie in the band: a sparse (lines x bins) matrix
+    nslot = 2 * J + 2
+    jj = np.ceil(r - J - 1).astype(np.int64)[:, None] + np.arange(nslot)[None, :]
+    ok = (jj >= j_lo) & (jj <= j_hi)
+    vals = window_response(settings.window, N, (jj - r[:, None])[ok])
+    rows = np.broadcast_to(np.arange(L)[:, None], jj.shape)[ok]
+    Wm = sparse.csr_matrix((vals, (rows, jj[ok] - j_lo)), shape=(L, j_hi - j_lo + 1))
+    G = (Wm @ Wm.conj().T).tocoo()  # G_kl = sum_j W_jk conj(W_jl), banded: |r_k - r_l| <= nslot
+    d = G.col - G.row
+    mean_w = np.zeros(L)
+    on = d == 0
+    mean_w[G.row[on]] = np.real(G.data[on]) / E
+    Lb = min(L - 1, int(math.floor(nslot * df / df_lines)) + 1)
+    Q = np.zeros((L, Lb + 1))
+    Q[:, 0] = mean_w**2
+    sel = d >= 1
+    dd = d[sel]
+    x = 2 * np.pi * dd * df_lines * step / fs
+    sx = np.sin(x / 2)
+    near = np.abs(sx) < 1e-9
+    D2 = np.where(near, float(K) ** 2, (np.sin(K * x / 2) / np.where(near, 1.0, sx)) ** 2)
+    Q[G.row[sel], dd] = D2 / (E * K) ** 2 * np.abs(G.data[sel]) ** 2  # (c^2/4) |D|^2 |G|^2, c = 2/(E K)
+    for arr in (f, mean_w, Q):
+        arr.setflags(write=False)
+    return _LineKernel(f, mean_w, Q)
+
+
+@dataclass(frozen=True)
+class BandMoments:
+    """Mean and variance of a Welch band power under H0 (module docstring).
+
+    Attributes
+    ----------
+    mean : float
+        ``mu = E P`` [unit^2].
+    var : float
+        ``V = Var P`` [unit^4] for the method.
+    dof : float
+        ``2 mu^2 / V``.
+    """
+
+    mean: float
+    var: float
+    dof: float
+
+
+def _analytic_at(f_ana, psd_ana, fq: np.ndarray) -> np.ndarray:
+    inside = (fq >= f_ana[0] * (1 - 1e-12)) & (fq <= f_ana[-1] * (1 + 1e-12))
+    out = np.zeros(fq.shape)
+    if np.any(inside):
+        out[inside] = interp_loglog(f_ana, psd_ana, np.clip(fq[inside], f_ana[0], f_ana[-1]))
+    return out
+
+
+def band_moments(settings: WelchSettings, n_samples: int, band, f_ana, psd_ana, *, method: str = "gaussian",
+                 line_spacing_hz: float | None = None, line_band_hz=None) -> BandMoments:
+    """Mean and variance of a Welch estimate's band power if the true spectrum were ``psd_ana``.
+
+    Parameters
+    ----------
+    settings : WelchSettings
+        The estimate's settings.
+    n_samples : int
+        Samples analysed (after the discard).
+    band : Band or tuple of float
+        The band (its realised bins are used).
+    f_ana : ndarray, shape (m,)
+        Analytic grid [Hz], increasing, > 0.
+    psd_ana : ndarray, shape (m,)
+        Analytic one-sided PSD [unit^2/Hz], >= 0.
+    method : {"gaussian", "random_phase"}
+        Synthesis method of the signal.
+    line_spacing_hz : float or None
+        Spacing of the synthesis lines ``df_L`` [Hz] (required for random phase;
+        for Gaussian, None uses the continuous-spectrum formula).
+    line_band_hz : tuple of float or None
+        Frequency band of the synthesis lines [Hz] (lines outside are zero), or None.
+
+    Returns
+    -------
+    BandMoments
+    """
+    _check_method(method)
+    fa, Sa = _check_analytic(f_ana, psd_ana)
+    K = n_segments(settings, n_samples)
+    if K < 1:
+        raise ModelInputError("n_samples", n_samples, f"at least one segment of {settings.nperseg} samples")
+    j0, j1, _, _ = band_bins(settings, band)
+    return _moments(settings, int(n_samples), K, j0, j1, fa, Sa, method, line_spacing_hz, line_band_hz)
+
+
+def _moments(settings, n_samples, K, j0, j1, fa, Sa, method, line_spacing_hz, line_band_hz) -> BandMoments:
+    fmin, fmax = _line_band(line_band_hz, fa)
+    if line_spacing_hz is None:
+        if method == "random_phase":
+            raise ModelInputError("line_spacing_hz", None, "the synthesis line spacing (the log's 'line_spacing_hz' "
+                                                           "metadata) for method='random_phase'")
+        dfl = continuum_spacing(settings, K)
+    else:
+        dfl = _positive("line_spacing_hz", line_spacing_hz)
+    kern = _line_kernel(settings, K, j0, j1, dfl, fmin, fmax)
+    u = _analytic_at(fa, Sa, kern.f) * dfl
+    mu = float(np.dot(u, kern.mean_w))
+    Lb = kern.Q.shape[1] - 1
+    U = sliding_window_view(np.concatenate([u, np.zeros(Lb)]), Lb + 1)  # U[k, d] = u_{k+d}
+    var = 2 * float(np.einsum("kd,kd->k", kern.Q[:, 1:], U[:, 1:]) @ u) if Lb else 0.0
+    if method == "gaussian":
+        var += float(np.dot(u**2, kern.Q[:, 0]))
+    dof = 2 * mu**2 / var if var > 0 else math.inf
+    return BandMoments(mean=mu, var=var, dof=dof)
+
+
+# --------------------------------------------------------------------------- helpers
+def continuum_spacing(settings: WelchSettings, K: int) -> float:
+    """Spacing of the quadrature lines that stand for a continuous Gaussian spectrum [Hz].
+
+    ``fs / (1.25 ((K - 1) step + N))``: finer than the reciprocal of the analysed
+    span. The Gaussian variance of a line sum does not depend on the spacing
+    once it is below that (``|D|^2`` is a trigonometric polynomial of degree
+    ``K - 1`` in ``step df_L / fs`` and its Riemann sums are then exact): a
+    Gaussian line sum at this spacing has the moments of the continuous process.
+
+    Parameters
+    ----------
+    settings : WelchSettings
+        The estimate's settings.
+    K : int
+        Number of segments.
+
+    Returns
+    -------
+    float
+    """
+    span = (int(K) - 1) * settings.step + settings.nperseg
+    return float(settings.fs) / (1.25 * span)
+
+
+def _check_method(method):
+    if method not in METHODS:
+        raise ModelInputError("method", method, "'gaussian' or 'random_phase' (the synthesis of the log)")
+    return method
+
+
+def _positive(field, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not (math.isfinite(float(value)) and float(value) > 0):
+        raise ModelInputError(field, value, "a finite number > 0")
+    return float(value)
+
+
+def _check_analytic(f_ana, psd_ana):
+    fa = np.asarray(f_ana, dtype=float)
+    Sa = np.asarray(psd_ana, dtype=float)
+    if fa.ndim != 1 or Sa.shape != fa.shape or fa.size < 2:
+        raise ModelInputError("psd_ana", f"shapes {fa.shape}, {Sa.shape}", "f_ana and psd_ana 1-D, same length >= 2")
+    if not (np.all(np.isfinite(fa)) and fa[0] > 0 and np.all(np.diff(fa) > 0)):
+        raise ModelInputError("f_ana", "grid", "finite, strictly increasing frequencies > 0 [Hz]")
+    if not np.all(np.isfinite(Sa)) or np.any(Sa < 0):
+        raise ModelInputError("psd_ana", "values", "finite values >= 0")
+    return fa, Sa
+
+
+def _line_band(line_band_hz, fa):
+    lo, hi = float(fa[0]), float(fa[-1])
+    if line_band_hz is not None:
+        try:
+            a, b = (float(v) for v in line_band_hz)
+        except (TypeError, ValueError):
+            raise ModelInputError("line_band_hz", line_band_hz, "a pair (f_min, f_max) in Hz") from None
+        if not (0 <= a < b):
+            raise ModelInputError("line_band_hz", line_band_hz, "0 <= f_min < f_max [Hz]")
+        lo, hi = max(lo, a), min(hi, b)
+    return lo, hi
+
+
+def _as_bands(bands, f_range=None) -> list[Band]:
+    if isinstance(bands, str):
+        if bands != "third_octave":
+            raise ModelInputError("bands", bands, "'third_octave' or a sequence of Band / (f1, f2)")
+        if f_range is None:
+            raise ModelInputError("f_range", None, "a range for the 1/3-octave bands")
+        out = third_octave_bands(*f_range)
+    else:
+        try:
+            out = [as_band(b) for b in bands]
+        except TypeError:
+            raise ModelInputError("bands", bands, "'third_octave' or a sequence of Band / (f1, f2)") from None
+    if not out:
+        raise ModelInputError("bands", bands, "at least one band")
+    return out
+
+
+def _alpha(confidence) -> float:
+    if not (isinstance(confidence, (int, float, np.floating)) and 0 < float(confidence) < 1):
+        raise ModelInputError("confidence", confidence, "a level strictly between 0 and 1")
+    return 1 - float(confidence)
+
+
+def analysis_frequencies(settings: WelchSettings, f_range, *, line_spacing_hz: float | None = None,
+                         line_band_hz=None) -> np.ndarray:
+    """Frequencies at which :func:`compare_channel` wants the analytic PSD.
+
+    The realised span of ``f_range`` widened by ``LEAK_BINS + 1`` bins each side
+    (clipped to ``(0, fs/2]`` and to ``line_band_hz``): the synthesis lines
+    ``k df_L`` in it if ``line_spacing_hz`` is given, else a grid of 16 points
+    per bin, plus the realised band edges of every bin (so band integrals need
+    no interpolation at their ends).
+
+    Parameters
+    ----------
+    settings : WelchSettings
+        The estimate's settings.
+    f_range : tuple of float
+        Compared range [Hz].
+    line_spacing_hz : float or None
+        Synthesis line spacing [Hz].
+    line_band_hz : tuple of float or None
+        Synthesis band [Hz].
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        Increasing frequencies [Hz], > 0.
+    """
+    j0, j1, _, _ = band_bins(settings, tuple(f_range))
+    df = settings.df
+    lo = max((j0 - LEAK_BINS - 1) * df, df / _SUB)
+    hi = min((j1 + LEAK_BINS + 1) * df, settings.fs / 2)
+    if line_band_hz is not None:
+        a, b = _line_band(line_band_hz, np.array([lo, hi]))
+        lo, hi = max(lo, a), min(hi, b)
+    edges = (np.arange(j0, j1 + 2) - 0.5) * df
+    if line_spacing_hz is not None:
+        dfl = _positive("line_spacing_hz", line_spacing_hz)
+        k = np.arange(max(1, math.ceil(lo / dfl)), math.floor(hi / dfl) + 1)
+        grid = k * dfl
+    else:
+        grid = np.arange(math.ceil(lo / df * _SUB), math.floor(hi / df * _SUB) + 1) * (df / _SUB)
+    g = np.unique(np.concatenate([grid, edges, [lo, hi]]))
+    g = g[(g > 0) & (g >= lo * (1 - 1e-12)) & (g <= hi * (1 + 1e-12))]
+    # drop near-duplicates (a line on a bin edge)
+    keep = np.concatenate([[True], np.diff(g) > 1e-9 * g[1:]])
+    return g[keep]
+
+
+def min_pass_rate_for(n_bands: int, confidence: float = 0.99, false_alarm: float = 1e-3) -> float:
+    """Smallest pass-rate threshold a correct channel misses with probability <= ``false_alarm``.
+
+    With ``n_bands`` independent band tests at ``confidence``, the number of
+    false failures is Binomial(n, 1 - confidence); the threshold is
+    ``1 - m / n`` with ``m`` its ``1 - false_alarm`` quantile. (Bands of one
+    channel are nearly independent — they share only a few edge lines — and
+    requiring every band of every channel to pass at 99 % fails a correct
+    82-channel, 18-band log almost surely: ``1 - 0.99^1476``.)
+
+    Parameters
+    ----------
+    n_bands : int
+        Number of bands tested, >= 1.
+    confidence : float
+        Per-band confidence.
+    false_alarm : float
+        Accepted probability that a correct channel fails, in (0, 1).
+
+    Returns
+    -------
+    float
+        Threshold for ``min_pass_rate``.
+    """
+    a = _alpha(confidence)
+    if not (0 < false_alarm < 1):
+        raise ModelInputError("false_alarm", false_alarm, "a probability in (0, 1)")
+    if isinstance(n_bands, bool) or not isinstance(n_bands, (int, np.integer)) or n_bands < 1:
+        raise ModelInputError("n_bands", n_bands, "an integer >= 1")
+    m = int(st.binom.ppf(1 - false_alarm, int(n_bands), a))
+    return 1 - m / int(n_bands)
+
+
+def _digest(a: np.ndarray) -> str:
+    return hashlib.blake2b(np.ascontiguousarray(a, dtype=float).tobytes(), digest_size=16).hexdigest()
+
+
+_STATS_CACHE: OrderedDict = OrderedDict()
+_STATS_CACHE_SIZE = 256
+
+
+def _span_stats(settings, n, K, spans, fa, Sa, method, line_spacing_hz, line_band_hz, alpha):
+    """(P_ana, lower and upper acceptance limits of P/P_ana, nu, b) per span; memoised on the inputs' content."""
+    key = (settings, int(n), int(K), spans, method, line_spacing_hz,
+           None if line_band_hz is None else tuple(float(v) for v in line_band_hz), float(alpha),
+           _digest(fa), _digest(Sa))
+    hit = _STATS_CACHE.get(key)
+    if hit is not None:
+        _STATS_CACHE.move_to_end(key)
+        return hit
+    pana = np.array([integrate_loglog(fa, Sa, sp[2], sp[3]) for sp in spans])
+    moms = [_moments(settings, n, K, sp[0], sp[1], fa, Sa, method, line_spacing_hz, line_band_hz) for sp in spans]
+    nu = np.array([m.dof for m in moms])
+    bias = np.array([m.mean / p if p > 0 else 1.0 for m, p in zip(moms, pana)])
+    fin = np.isfinite(nu)
+    lo_q, hi_q = bias.copy(), bias.copy()
+    lo_q[fin] *= st.chi2.ppf(alpha / 2, nu[fin]) / nu[fin]
+    hi_q[fin] *= st.chi2.ppf(1 - alpha / 2, nu[fin]) / nu[fin]
+    out = (pana, lo_q, hi_q, nu, bias)
+    for arr in out:
+        arr.setflags(write=False)
+    _STATS_CACHE[key] = out
+    if len(_STATS_CACHE) > _STATS_CACHE_SIZE:
+        _STATS_CACHE.popitem(last=False)
+    return out
+
+
+# --------------------------------------------------------------------------- Monte Carlo alternative
+def _mc_ratio_quantiles(settings, n_samples, spans, pana, f_ana, psd_ana, *, method, df_lines, line_band, rng, n_mc,
+                        alpha):
+    """Quantiles of P / P_ana over n_mc synthetic logs with the same lines (module docstring)."""
+    fs = float(settings.fs)
+    L = int(round(fs / df_lines))
+    if L < n_samples:
+        raise ModelInputError("line_spacing_hz", df_lines, f"a synthesis period fs/df_L = {L} samples at least the "
+                                                           f"record ({n_samples}) for the Monte Carlo")
+    df = settings.df
+    lo = max(min(s[2] for s in spans) - (LEAK_BINS + 1) * df, line_band[0], fs / L)
+    hi = min(max(s[3] for s in spans) + (LEAK_BINS + 1) * df, line_band[1], fs / 2 * (1 - 1e-12))
+    m = np.arange(max(1, math.ceil(lo * L / fs)), min(math.floor(hi * L / fs), (L - 1) // 2) + 1)
+    u = _analytic_at(f_ana, psd_ana, m * fs / L) * (fs / L)
+    s0 = dataclasses.replace(settings, discard_s=0.0)
+    out = np.empty((n_mc, len(spans)))
+    blk = max(1, min(64, (1 << 24) // L))
+    for a in range(0, n_mc, blk):
+        b = min(n_mc, a + blk)
+        X = np.zeros((b - a, L // 2 + 1), dtype=complex)
+        if method == "random_phase":
+            ph = rng.uniform(0, 2 * np.pi, size=(b - a, m.size))
+            X[:, m] = np.sqrt(2 * u) * np.exp(1j * ph) * (L / 2)
+        else:
+            z = rng.standard_normal((b - a, 2, m.size))
+            X[:, m] = np.sqrt(u) * (z[:, 0] - 1j * z[:, 1]) * (L / 2)
+        x = sfft.irfft(X, n=L, axis=-1)[:, :n_samples]
+        P = welch(x, s0).psd
+        for i, (j0, j1, _, _) in enumerate(spans):
+            out[a:b, i] = np.sum(P[:, j0:j1 + 1], axis=1) * df / pana[i]
+    q = np.quantile(out, [alpha / 2, 1 - alpha / 2], axis=0)
+    mean, var = out.mean(axis=0), out.var(axis=0, ddof=1)
+    return q[0], q[1], 2 * mean**2 / var
+
+
+# --------------------------------------------------------------------------- comparison
+def compare_channel(est: SpectralEstimate, f_ana, psd_ana, *, bands, confidence: float = 0.99,
+                    method: str = "gaussian", rng=None, line_spacing_hz: float | None = None,
+                    min_pass_rate: float = 1.0, f_range=None, channel: str = "", line_band_hz=None,
+                    interval: str = "exact", n_mc: int = 2000) -> ChannelComparison:
+    """Compare one channel's Welch estimate with its analytic PSD, band by band.
+
+    Parameters
+    ----------
+    est : SpectralEstimate
+        Welch estimate of the logged channel (real, 1-D ``psd``).
+    f_ana : array_like, shape (m,)
+        Frequencies of the analytic PSD [Hz] (e.g. :func:`analysis_frequencies`).
+    psd_ana : array_like, shape (m,)
+        Analytic one-sided PSD [unit^2/Hz].
+    bands : sequence of Band or (f1, f2), or "third_octave"
+        Bands to compare (``"third_octave"``: :func:`verify.bands.third_octave_bands` of ``f_range``).
+    confidence : float
+        Two-sided confidence of every interval (default 0.99).
+    method : {"gaussian", "random_phase"}
+        Synthesis method of the log: the intervals are for its scatter (module docstring).
+    rng : numpy.random.Generator or int or None
+        Random generator (or seed) for ``interval="montecarlo"``; unused otherwise.
+    line_spacing_hz : float or None
+        Synthesis line spacing ``df_L`` [Hz] (the log's ``line_spacing_hz``);
+        required for ``random_phase``.
+    min_pass_rate : float
+        The channel passes when at least this fraction of bands pass (default 1.0:
+        every band; see :func:`min_pass_rate_for` for a multiplicity-aware value).
+    f_range : tuple of float or None
+        Range of the RMS ratio and log-spectral distance [Hz]; None: from the
+        lowest band edge to the highest.
+    channel : str
+        Channel name recorded in the result.
+    line_band_hz : tuple of float or None
+        Frequency band of the synthesis lines [Hz], or None.
+    interval : {"exact", "montecarlo"}
+        ``"exact"``: chi-square with the exact moments; ``"montecarlo"``: the
+        quantiles over ``n_mc`` synthetic logs (needs ``line_spacing_hz`` and ``rng``).
+    n_mc : int
+        Monte-Carlo replicates (use >= 20 / (1 - confidence)).
+
+    Returns
+    -------
+    ChannelComparison
+    """
+    if not isinstance(est, SpectralEstimate) or np.iscomplexobj(est.psd) or est.psd.ndim != 1:
+        raise ModelInputError("est", type(est).__name__, "a SpectralEstimate of one real signal")
+    _check_method(method)
+    a = _alpha(confidence)
+    if interval not in INTERVALS:
+        raise ModelInputError("interval", interval, "'exact' or 'montecarlo'")
+    if not (isinstance(min_pass_rate, (int, float, np.floating)) and 0 <= float(min_pass_rate) <= 1):
+        raise ModelInputError("min_pass_rate", min_pass_rate, "a fraction in [0, 1]")
+    fa, Sa = _check_analytic(f_ana, psd_ana)
+    if method == "random_phase" and line_spacing_hz is None:
+        raise ModelInputError("line_spacing_hz", None, "the synthesis line spacing (the log's 'line_spacing_hz' "
+                                                       "metadata) for method='random_phase'")
+    blist = _as_bands(bands, f_range)
+    if f_range is None:
+        f_range = (min(b.f1 for b in blist), max(b.f2 for b in blist))
+    s, n = est.settings, est.n_samples
+    df = s.df
+    spans = tuple(band_bins(s, b) for b in
+                  [*blist, Band(fc=math.sqrt(f_range[0] * f_range[1]), f1=float(f_range[0]), f2=float(f_range[1]))])
+    if interval == "montecarlo":
+        if line_spacing_hz is None:
+            raise ModelInputError("line_spacing_hz", None, "the synthesis line spacing for interval='montecarlo'")
+        if rng is None:
+            raise ModelInputError("rng", None, "a numpy.random.Generator or seed for interval='montecarlo'")
+        gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        pana = np.array([integrate_loglog(fa, Sa, sp[2], sp[3]) for sp in spans])
+        lo_q, hi_q, nu = _mc_ratio_quantiles(s, n, spans, pana, fa, Sa, method=method,
+                                             df_lines=_positive("line_spacing_hz", line_spacing_hz),
+                                             line_band=_line_band(line_band_hz, fa), rng=gen, n_mc=int(n_mc),
+                                             alpha=a)
+        bias = np.full(len(spans), np.nan)
+    else:
+        pana, lo_q, hi_q, nu, bias = _span_stats(s, n, est.n_segments, spans, fa, Sa, method, line_spacing_hz,
+                                                 line_band_hz, a)
+    pest = np.array([float(np.sum(est.psd[sp[0]:sp[1] + 1]) * df) for sp in spans])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(pana > 0, pest / pana, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ci_lo = ratio / hi_q
+        ci_hi = np.where(lo_q > 0, ratio / lo_q, np.inf)
+    results = []
+    for i, (j0, j1, flo, fhi) in enumerate(spans):
+        bnd = blist[i] if i < len(blist) else None
+        results.append((bnd, float(pest[i]), float(pana[i]), float(ratio[i]), float(ci_lo[i]), float(ci_hi[i]),
+                        bool(ci_lo[i] <= 1.0 <= ci_hi[i]), float(nu[i]), flo, fhi, j1 - j0 + 1, float(bias[i])))
+    bcs = tuple(BandComparison(band=r[0], power_est=r[1], power_ana=r[2], ratio=r[3], ci_lo=r[4], ci_hi=r[5],
+                               passed=r[6], dof=r[7], f_lo=r[8], f_hi=r[9], n_bins=r[10], expected_ratio=r[11])
+                for r in results[:-1])
+    rng_ = results[-1]
+    j0, j1 = spans[-1][0], spans[-1][1]
+    S_bins = _analytic_at(fa, Sa, est.f[j0:j1 + 1])
+    E_bins = est.psd[j0:j1 + 1]
+    ok = (S_bins > 0) & (E_bins > 0)
+    lsd = float(np.sqrt(np.mean((10 * np.log10(E_bins[ok] / S_bins[ok])) ** 2))) if np.any(ok) else math.nan
+    pass_rate = sum(b.passed for b in bcs) / len(bcs)
+    return ChannelComparison(
+        channel=str(channel), bands=bcs, pass_rate=pass_rate, rms_est=math.sqrt(rng_[1]), rms_ana=math.sqrt(rng_[2]),
+        rms_ratio=math.sqrt(rng_[3]), rms_ratio_ci=(math.sqrt(rng_[4]), math.sqrt(rng_[5])),
+        log_spectral_distance_db=lsd, passed=bool(pass_rate >= float(min_pass_rate) - 1e-12), method=method,
+        confidence=float(confidence), f_range=(rng_[8], rng_[9]), min_pass_rate=float(min_pass_rate),
+        rms_passed=bool(rng_[6]))
+
+
+def compare_log(signals: Mapping, fs: float, analytic, *, f_range=(1.0, 80.0), confidence: float = 0.99,
+                method: str = "gaussian", settings: WelchSettings | None = None, bands="third_octave",
+                mode: str = "fixed", line_spacing_hz: float | None = None, line_band_hz=None,
+                min_pass_rate: float = 1.0, discard_s: float = 0.0, interval: str = "exact", rng=None,
+                n_mc: int = 2000) -> Comparison:
+    """Compare every channel of a log with its analytic PSD.
+
+    Parameters
+    ----------
+    signals : Mapping of str to ndarray
+        Channel name -> samples, shape (n,), at ``fs`` (all channels the same length).
+    fs : float
+        Sampling rate [Hz].
+    analytic : callable or Mapping
+        ``analytic(channel, f) -> psd`` (evaluated at :func:`analysis_frequencies`),
+        or a mapping channel -> ``(f, psd)`` pair or channel -> callable ``f -> psd``.
+    f_range : tuple of float
+        Compared range [Hz] (bands, RMS, log-spectral distance).
+    confidence : float
+        Confidence of every interval.
+    method : {"gaussian", "random_phase"}
+        Synthesis method of the log.
+    settings : WelchSettings or None
+        Welch settings; None: :func:`verify.welch.settings_for` ``(fs, f_range[0], n_samples=n, discard_s=discard_s)``.
+    bands : "third_octave" or sequence of Band / (f1, f2)
+        Bands.
+    mode : str
+        Label stored in the result (``"fixed"`` / ``"moving"``).
+    line_spacing_hz : float or None
+        Synthesis line spacing [Hz] (required for random phase).
+    line_band_hz : tuple of float or None
+        Synthesis band [Hz].
+    min_pass_rate : float
+        Per-channel pass-rate threshold.
+    discard_s : float
+        Leading transient to discard when ``settings`` is None [s].
+    interval : {"exact", "montecarlo"}
+        Interval model (:func:`compare_channel`).
+    rng : numpy.random.Generator or int or None
+        For ``interval="montecarlo"``.
+    n_mc : int
+        Monte-Carlo replicates.
+
+    Returns
+    -------
+    Comparison
+    """
+    if not isinstance(signals, Mapping) or not signals:
+        raise ModelInputError("signals", type(signals).__name__, "a non-empty mapping channel -> samples")
+    lengths = {np.shape(x)[-1] if np.ndim(x) else 0 for x in signals.values()}
+    if len(lengths) != 1:
+        raise ModelInputError("signals", sorted(lengths), "channels of one common length")
+    n = lengths.pop()
+    if settings is None:
+        settings = settings_for(fs, float(f_range[0]), n_samples=int(n), discard_s=discard_s)
+    elif abs(float(settings.fs) - float(fs)) > 1e-9 * float(fs):
+        raise ModelInputError("settings.fs", settings.fs, f"the log's sampling rate {fs}")
+    blist = _as_bands(bands, f_range)
+    fq = analysis_frequencies(settings, f_range, line_spacing_hz=line_spacing_hz, line_band_hz=line_band_hz)
+    gen = rng if (rng is None or isinstance(rng, np.random.Generator)) else np.random.default_rng(rng)
+    out = {}
+    for ch, x in signals.items():
+        est = welch(np.asarray(x, dtype=float), settings)
+        fa, Sa = _analytic_for(analytic, ch, fq)
+        out[ch] = compare_channel(est, fa, Sa, bands=blist, confidence=confidence, method=method, rng=gen,
+                                  line_spacing_hz=line_spacing_hz, min_pass_rate=min_pass_rate, f_range=f_range,
+                                  channel=ch, line_band_hz=line_band_hz, interval=interval, n_mc=n_mc)
+    return Comparison(mode=str(mode), channels=out, confidence=float(confidence), method=method,
+                      f_range=(float(f_range[0]), float(f_range[1])), passed=all(c.passed for c in out.values()),
+                      settings=settings)
+
+
+def _analytic_for(analytic, ch, fq):
+    if isinstance(analytic, Mapping):
+        if ch not in analytic:
+            raise ModelInputError("analytic", ch, "an analytic PSD for every channel")
+        item = analytic[ch]
+        if callable(item):
+            return fq, np.asarray(item(fq), dtype=float)
+        try:
+            f, S = item
+        except (TypeError, ValueError):
+            raise ModelInputError(f"analytic[{ch!r}]", type(item).__name__, "an (f, psd) pair or a callable") from None
+        return np.asarray(f, dtype=float), np.asarray(S, dtype=float)
+    if callable(analytic):
+        return fq, np.asarray(analytic(ch, fq), dtype=float)
+    raise ModelInputError("analytic", type(analytic).__name__, "a callable (channel, f) -> psd or a mapping")

@@ -1,0 +1,503 @@
+"""``verify run`` and ``verify compare``: frequency solver vs Exudyn twin, end to end.
+
+Steps (each timed): solve the frequency-domain spectra; run the twin in the
+requested modes, logging to MCAP; read the logs (CRC-checked); Welch PSDs of
+every logged channel; compare per band with intervals right for the
+synthesis method; state the moving-vs-fixed difference; write
+``summary.json`` and ``spectra.npz``, ``report.html`` and ``recording.rrd``.
+
+Identical physics: the analytic spectra are computed on the time model's own
+rail (Hermite elements, same number per bay): ``track.rail_model = "fe"``.
+
+Verdict: a channel passes when at most ``k`` of its bands fail, with ``k``
+the smallest count whose probability under a correct model (independent
+bands, each failing with probability ``1 - confidence``) is below
+:data:`CHANNEL_FALSE_ALARM`; ``fixed`` mode passes when every channel does.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from freqsolver import solve
+from freqsolver.errors import ModelInputError
+from freqsolver.params import System, load_system, system_from_tree
+
+__all__ = ["VerifyConfig", "run_verification", "compare_logs", "allowed_failures", "CHANNEL_FALSE_ALARM",
+           "FORMAT", "write_outputs"]
+
+FORMAT = "railvib-verify/1"
+CHANNEL_FALSE_ALARM = 1e-4
+
+
+def allowed_failures(n_bands: int, confidence: float, false_alarm: float = CHANNEL_FALSE_ALARM) -> int:
+    """Failing bands a correct channel may show: the smallest k with P(X > k) <= false_alarm,
+    X ~ Binomial(n_bands, 1 - confidence).
+
+    Parameters
+    ----------
+    n_bands : int
+        Bands compared for the channel.
+    confidence : float
+        Per-band confidence level.
+    false_alarm : float
+        Accepted probability that a correct channel is reported failing.
+    """
+    p = 1.0 - confidence
+    for k in range(n_bands + 1):
+        if stats.binom.sf(k, n_bands, p) <= false_alarm:
+            return k
+    return n_bands
+
+
+@dataclass(frozen=True)
+class VerifyConfig:
+    """Settings of ``verify run``.
+
+    Attributes
+    ----------
+    speed : float
+        Vehicle speed [m/s].
+    modes : tuple of str
+        ``("fixed",)``, ``("moving",)`` or both.
+    durations : dict
+        Logged duration per mode [s] (defaults keep the whole run under ~3 min on 2 cores).
+    seed : int
+        Irregularity seed.
+    method : str
+        ``random_phase`` or ``gaussian``.
+    fs : float
+        Log rate [Hz].
+    f_range : (float, float)
+        Compared frequency range [Hz].
+    confidence : float
+        Per-band confidence of the intervals.
+    ne : int
+        Hermite rail elements per bay in both solvers.
+    rrd : bool
+        Write the Rerun recording.
+    progress : bool
+        Progress bars on stderr.
+    """
+
+    speed: float = 250.0 / 3.6
+    modes: tuple = ("fixed", "moving")
+    durations: dict = field(default_factory=lambda: {"fixed": 60.0, "moving": 20.0})
+    seed: int = 1
+    method: str = "random_phase"
+    fs: float = 2000.0
+    f_range: tuple = (1.0, 80.0)
+    confidence: float = 0.99
+    ne: int = 2
+    rrd: bool = True
+    progress: bool = True
+
+
+def _analytic(system_fe: System, speed: float, f_max: float):
+    f = np.geomspace(0.2, f_max, 4000)
+    return solve(system_fe, speed=speed, f=f)
+
+
+def _fe_system(system: System, ne: int) -> System:
+    return system.with_overrides({"track.rail_model": "fe", "track.fe_elements_per_bay": ne})
+
+
+def compare_logs(logs: dict, system: System, speed: float, *, f_range=(1.0, 80.0), confidence=0.99,
+                 method="random_phase", ne: int = 2, rng_seed: int = 0) -> dict:
+    """Compare logged signals with the analytic spectra.
+
+    Parameters
+    ----------
+    logs : dict of str to SignalLog
+        Mode -> log (from :func:`timesim.mcaplog.read_log`).
+    system : System
+        The system the logs were made with.
+    speed : float
+        [m/s].
+    f_range : (float, float)
+        Compared range [Hz].
+    confidence : float
+        Per-band confidence.
+    method : str
+        Synthesis method of the logs (decides the interval).
+    ne : int
+        Hermite elements per bay of the time model.
+    rng_seed : int
+        Seed of the Monte-Carlo used by the random-phase interval.
+
+    Returns
+    -------
+    dict
+        ``modes`` (per-mode results as in ``summary.json``), ``spectra`` (arrays
+        for ``spectra.npz``), ``moving_vs_fixed``, ``timings``.
+    """
+    from .bands import band_power_estimate, third_octave_bands
+    from .compare import compare_channel
+    from .welch import settings_for, welch
+
+    t0 = time.perf_counter()
+    system_fe = _fe_system(system, ne)
+    res = _analytic(system_fe, speed, 1.5 * f_range[1])
+    timings = {"freqsolver": time.perf_counter() - t0, "welch": 0.0, "compare": 0.0}
+    spectra: dict[str, np.ndarray] = {"analytic_f": res.f}
+    modes: dict = {}
+    estimates: dict = {}
+    bands = third_octave_bands(*f_range)
+    rng = np.random.default_rng(rng_seed)
+    for mode, log in logs.items():
+        md = log.metadata
+        fs = 1e9 / log.signal(log.channels[0]).dt_ns
+        n = log.signal(log.channels[0]).values.size
+        settings = settings_for(fs, f_range[0], n_samples=n)
+        spacing = float(md["line_spacing_hz"]) if "line_spacing_hz" in md else None
+        chans: dict = {}
+        ests = {}
+        for name in log.channels:
+            x = log.signal(name).values
+            tw = time.perf_counter()
+            est = welch(x, settings)
+            timings["welch"] += time.perf_counter() - tw
+            ests[name] = est
+            tc = time.perf_counter()
+            psd_ana = res.psd(name)
+            cmp_ = compare_channel(est, res.f, psd_ana, bands=bands, confidence=confidence, method=method,
+                                   rng=rng, line_spacing_hz=spacing)
+            timings["compare"] += time.perf_counter() - tc
+            n_fail = sum(1 for b in cmp_.bands if not b.passed)
+            k = allowed_failures(len(cmp_.bands), confidence)
+            chans[name] = {
+                "pass_rate": float(cmp_.pass_rate), "n_bands": len(cmp_.bands), "n_failed": n_fail, "allowed_failures": k,
+                "rms_est": float(cmp_.rms_est), "rms_ana": float(cmp_.rms_ana), "rms_ratio": float(cmp_.rms_ratio),
+                "rms_ratio_ci": [float(v) for v in cmp_.rms_ratio_ci], "lsd_db": float(cmp_.log_spectral_distance_db),
+                "passed": n_fail <= k,
+                "bands": [{"fc": float(b.band.fc), "f1": float(b.band.f1), "f2": float(b.band.f2), "ratio": float(b.ratio),
+                           "ci_lo": float(b.ci_lo), "ci_hi": float(b.ci_hi), "passed": bool(b.passed)} for b in cmp_.bands],
+            }
+            lo, hi = est.ci(confidence)
+            spectra[f"{mode}/{name}/f"] = est.f
+            spectra[f"{mode}/{name}/psd"] = est.psd
+            spectra[f"{mode}/{name}/ci_lo"] = lo
+            spectra[f"{mode}/{name}/ci_hi"] = hi
+            spectra.setdefault(f"analytic/{name}", psd_ana)
+        estimates[mode] = ests
+        tt = time.perf_counter()
+        transfer = transfer_check(log, system_fe, f_range=f_range) if "irregularity1.disp" in log.channels else {}
+        timings["transfer"] = timings.get("transfer", 0.0) + time.perf_counter() - tt
+        modes[mode] = {
+            "mcap": Path(log.path).name, "partial": bool(log.partial), "fs_hz": fs, "duration_s": n / fs,
+            "welch": {"window": settings.window, "nperseg": int(settings.nperseg), "noverlap": int(settings.noverlap),
+                      "detrend": settings.detrend, "discard_s": float(settings.discard_s),
+                      "dof": float(next(iter(ests.values())).dof), "n_segments": int(next(iter(ests.values())).n_segments)},
+            "confidence": confidence, "bands": "third_octave", "f_range_hz": list(f_range), "method": method,
+            "channel_false_alarm": CHANNEL_FALSE_ALARM,
+            "passed": all(c["passed"] for c in chans.values()), "channels": chans, "transfer": transfer,
+        }
+    mvf = {}
+    if "fixed" in estimates and "moving" in estimates:
+        alpha = 1 - confidence
+        for name in estimates["moving"]:
+            if name not in estimates["fixed"]:
+                continue
+            em, ef = estimates["moving"][name], estimates["fixed"][name]
+            rows = []
+            for b in bands:
+                pm, dm = band_power_estimate(em, b)
+                pf, df_ = band_power_estimate(ef, b)
+                r = pm / pf if pf > 0 else math.inf
+                # ratio of two independent chi-square estimates: F distribution
+                lo = r / stats.f.ppf(1 - alpha / 2, dm, df_)
+                hi = r / stats.f.ppf(alpha / 2, dm, df_)
+                rows.append({"fc": float(b.fc), "ratio_moving_over_fixed": float(r), "ci_lo": float(lo), "ci_hi": float(hi),
+                             "significant": bool(lo > 1 or hi < 1)})
+            db = [10 * math.log10(x["ratio_moving_over_fixed"]) for x in rows]
+            i = int(np.argmax(np.abs(db)))
+            sig = [x for x in rows if x["significant"]]
+            if sig:
+                rng_txt = f"{min(x['fc'] for x in sig):g}-{max(x['fc'] for x in sig):g} Hz"
+                statement = (f"moving differs from fixed in {len(sig)} of {len(rows)} bands ({rng_txt}); "
+                             f"largest departure {db[i]:+.1f} dB at {rows[i]['fc']:g} Hz")
+            else:
+                statement = f"no band differs significantly; largest departure {db[i]:+.1f} dB at {rows[i]['fc']:g} Hz"
+            mvf[name] = {"bands": rows, "max_departure_db": float(db[i]), "at_hz": float(rows[i]["fc"]),
+                         "statement": statement}
+    return {"modes": modes, "spectra": spectra, "moving_vs_fixed": mvf, "timings": timings}
+
+
+def _reference_delay(name: str, wheel_x) -> float:
+    """Mean track offset [m] of the wheels that drive a channel (wheel 1 = 0): the
+    reference input is shifted by it so the cross-spectrum has no delay bias."""
+    x = list(wheel_x)
+    base = name.split(".")[0]
+    digits = "".join(ch for ch in base if ch.isdigit())
+    if base.startswith("bogie"):
+        i = int(digits) - 1
+        return (x[2 * i] + x[2 * i + 1]) / 2
+    if digits and not base.startswith("bogie"):
+        return x[int(digits) - 1]
+    return sum(x) / len(x)  # car body
+
+
+def transfer_check(log, system_fe: System, *, f_range=(1.0, 80.0), nperseg: int = 8192, min_coherence: float = 0.9) -> dict:
+    """Transfer functions estimated from the log against the analytic ones.
+
+    An independent, much tighter check than the PSD comparison: with the logged
+    input ``irregularity1.disp`` as reference, ``H_est = S_xy / S_xx`` removes
+    the scatter of the input sample itself, so what remains is the difference
+    between the two solvers (and the estimator's leakage bias, small where the
+    coherence is high). Bins with coherence below ``min_coherence`` (deep
+    geometric-filter valleys) are left out.
+
+    Parameters
+    ----------
+    log : SignalLog
+    system_fe : System
+        The system on the time model's rail; the analytic transfer (per metre
+        of profile at wheel 1) is solved at the Welch frequencies themselves.
+    f_range : (float, float)
+        [Hz].
+    nperseg : int
+        Welch segment length.
+    min_coherence : float
+        Bins kept.
+
+    Returns
+    -------
+    dict
+        channel -> ``{"median_abs_ratio", "p95_abs_dev", "p95_phase_rad", "n_bins"}``.
+    """
+    from .welch import WelchSettings, cross_spectrum, welch
+
+    sig_x = log.signal("irregularity1.disp")
+    fs = 1e9 / sig_x.dt_ns
+    x = sig_x.values
+    v = float(log.metadata["speed_mps"])
+    st = WelchSettings(fs=fs, nperseg=min(nperseg, x.size), noverlap=min(nperseg, x.size) // 2)
+    wheel_x = system_fe.vehicle.wheel_x
+    f_all = np.fft.rfftfreq(st.nperseg, 1 / fs)
+    fm = f_all[(f_all >= f_range[0]) & (f_all <= f_range[1])]
+    res = solve(system_fe, speed=v, f=fm)
+    out = {}
+    for name in log.channels:
+        if name.startswith("irregularity"):
+            continue
+        y = log.signal(name).values
+        n = int(round(_reference_delay(name, wheel_x) / v * fs))
+        xr, yr = (x[:-n], y[n:]) if n > 0 else (x, y)
+        sxy = cross_spectrum(xr, yr, st)
+        sxx = welch(xr, st)
+        syy = welch(yr, st)
+        f = sxx.f
+        m = (f >= f_range[0]) & (f <= f_range[1])
+        coh = np.abs(sxy.csd[m]) ** 2 / (sxx.psd[m] * syy.psd[m])
+        keep = coh >= min_coherence
+        if not np.any(keep):
+            continue
+        Ha = res.transfer(name)
+        r = (sxy.csd[m] / sxx.psd[m]) / (Ha * np.exp(2j * np.pi * f[m] * n / fs))
+        r = r[keep]
+        out[name] = {"median_abs_ratio": float(np.median(np.abs(r))),
+                     "p95_abs_dev": float(np.percentile(np.abs(np.abs(r) - 1), 95)),
+                     "p95_phase_rad": float(np.percentile(np.abs(np.angle(r)), 95)), "n_bins": int(keep.sum())}
+    return out
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".part")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def write_outputs(out_dir: Path, summary: dict, spectra: dict) -> None:
+    """Write ``summary.json`` and ``spectra.npz`` atomically.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Results folder.
+    summary : dict
+        JSON-serialisable summary (schema ``railvib-verify/1``).
+    spectra : dict of str to ndarray
+        Arrays for ``spectra.npz``.
+    """
+    import io
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _atomic_write(out_dir / "summary.json", json.dumps(summary, indent=1, allow_nan=True).encode())
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **spectra)
+    _atomic_write(out_dir / "spectra.npz", buf.getvalue())
+
+
+def _versions() -> dict:
+    import platform
+
+    import numpy
+    import scipy
+
+    from freqsolver import __version__
+
+    out = {"railvib": __version__, "numpy": numpy.__version__, "scipy": scipy.__version__, "python": platform.python_version()}
+    try:
+        from timesim.exudyn_model import exudyn_version
+
+        out["exudyn"] = exudyn_version()
+    except Exception:  # noqa: BLE001 - versions are informative only
+        pass
+    return out
+
+
+def finish(out_dir: Path, system: System, speed: float, seed, method: str, cmp: dict, runs: dict, *,
+           rrd: bool, timings: dict, paper: dict | None = None, logs: dict | None = None) -> dict:
+    """Write summary, spectra, report and recording for a comparison; returns the summary.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Results folder.
+    system : System
+    speed : float
+        [m/s].
+    seed : int or None
+    method : str
+    cmp : dict
+        From :func:`compare_logs`.
+    runs : dict
+        Mode -> run facts (``simulated_s``, ``wall_s``, ``seconds_per_simulated_second``).
+    rrd : bool
+        Write ``recording.rrd``.
+    timings : dict
+        Stage timings so far [s] (updated in place with report and rrd).
+    paper : dict, optional
+        ``verify paper`` results to include.
+    logs : dict of str to SignalLog, optional
+        The logs already read (saves reading them again for the recording).
+    """
+    modes = cmp["modes"]
+    for m, facts in runs.items():
+        if m in modes:
+            modes[m].update(facts)
+    timings.update({k: v for k, v in cmp["timings"].items()})
+    summary = {
+        "format": FORMAT, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "versions": _versions(), "system_toml": system.to_toml(), "speed_kmh": speed * 3.6, "seed": seed,
+        "synthesis": method, "timings_s": timings, "modes": modes, "moving_vs_fixed": cmp["moving_vs_fixed"],
+        "paper": paper, "exit": {"fixed_passed": bool(modes.get("fixed", {}).get("passed", True))},
+    }
+    write_outputs(out_dir, summary, cmp["spectra"])
+    t = time.perf_counter()
+    from .report import build_report, psd_images
+
+    build_report(out_dir)
+    timings["report"] = time.perf_counter() - t
+    if rrd:
+        t = time.perf_counter()
+        from .rerunlog import write_recording
+
+        sources = dict(logs) if logs else {m: out_dir / modes[m]["mcap"] for m in modes}
+        images = psd_images(out_dir)
+        main_mode = "fixed" if "fixed" in sources else next(iter(sources))
+        write_recording(sources[main_mode], out_dir / "recording.rrd", psd_images=images,
+                        texts={"summary": summary_text(summary)})
+        timings["rrd"] = time.perf_counter() - t
+    summary["timings_s"] = timings
+    write_outputs(out_dir, summary, cmp["spectra"])
+    return summary
+
+
+def summary_text(summary: dict) -> str:
+    """A short plain-text table: channel, band pass rate, RMS ratio, per mode.
+
+    Parameters
+    ----------
+    summary : dict
+        As written to ``summary.json``.
+    """
+    lines = []
+    for mode, m in summary["modes"].items():
+        verdict = "PASS" if m["passed"] else "FAIL"
+        lines.append(f"{mode} mode: {verdict} ({m['confidence']:.0%} intervals, {m['f_range_hz'][0]:g}-{m['f_range_hz'][1]:g} Hz, "
+                     f"{m['method']} synthesis)")
+        lines.append(f"  {'channel':24s} {'bands':>9s} {'RMS ratio':>10s}  verdict")
+        for name, c in m["channels"].items():
+            if name.startswith("irregularity") and not name.endswith(".disp"):
+                continue
+            lines.append(f"  {name:24s} {c['n_bands'] - c['n_failed']:3d}/{c['n_bands']:<3d}   {c['rms_ratio']:9.3f}  "
+                         f"{'ok' if c['passed'] else 'FAIL'}")
+    if summary.get("moving_vs_fixed"):
+        lines.append("moving vs fixed:")
+        for name in ("contact1.force", "wheelset1.bounce.acc", "rail1.acc", "carbody.bounce.acc", "bogie1.bounce.acc"):
+            if name in summary["moving_vs_fixed"]:
+                lines.append(f"  {name:24s} {summary['moving_vs_fixed'][name]['statement']}")
+    return "\n".join(lines)
+
+
+def run_verification(system: System | None, config: VerifyConfig, out_dir: str | Path) -> dict:
+    """Run the frequency solver and the twin, compare, and write the results folder.
+
+    Parameters
+    ----------
+    system : System, optional
+        Default: the packaged baseline.
+    config : VerifyConfig
+    out_dir : str or Path
+        Results folder (created).
+
+    Returns
+    -------
+    dict
+        The summary (as written to ``summary.json``).
+    """
+    from timesim.mcaplog import read_log
+    from timesim.run import RunConfig, run
+
+    system = load_system() if system is None else system
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for mode in config.modes:
+        if mode not in ("fixed", "moving"):
+            raise ModelInputError("mode", mode, "must be fixed, moving or both")
+    timings: dict = {}
+    runs: dict = {}
+    logs: dict = {}
+    for mode in config.modes:
+        cfg = RunConfig(mode=mode, speed=config.speed, duration=float(config.durations[mode]), fs=config.fs,
+                        seed=config.seed, method=config.method, ne=config.ne,
+                        f_band=(min(0.5, config.f_range[0] / 2), config.f_range[1] * 1.25))
+        path = out / f"{mode}.mcap"
+        if path.exists():
+            path.unlink()
+        s = run(system, cfg, path, progress=config.progress)
+        runs[mode] = {"simulated_s": s.simulated, "wall_s": s.wall,
+                      "seconds_per_simulated_second": s.seconds_per_simulated_second}
+        timings[f"timesim_{mode}"] = s.wall
+        t = time.perf_counter()
+        logs[mode] = read_log(path)
+        timings["read"] = timings.get("read", 0.0) + time.perf_counter() - t
+    cmp = compare_logs(logs, system, config.speed, f_range=config.f_range, confidence=config.confidence,
+                       method=config.method, ne=config.ne)
+    return finish(out, system, config.speed, config.seed, config.method, cmp, runs, rrd=config.rrd, timings=timings,
+                  logs=logs)
+
+
+def system_from_log(log) -> System:
+    """The system a log was made with, from its ``system_toml`` metadata.
+
+    Parameters
+    ----------
+    log : SignalLog
+    """
+    import tomllib
+
+    return system_from_tree(tomllib.loads(log.metadata["system_toml"]), source=f"{log.path} (metadata)")

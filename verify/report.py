@@ -1,0 +1,895 @@
+"""The validation report: one self-contained ``report.html`` built from a saved results folder.
+
+Input (the contract with the pipeline), a folder ``DIR`` holding
+
+- ``summary.json`` (format ``railvib-verify/1``): run metadata, per mode the
+  Welch settings and per channel the band and overall verdicts, the
+  ``moving``-vs-``fixed`` comparison and, when ``verify paper`` ran, the
+  paper's claims;
+- ``spectra.npz``: ``analytic_f``, ``analytic/<channel>`` and, per mode and
+  channel, ``<mode>/<channel>/f``, ``/psd``, ``/ci_lo``, ``/ci_hi``;
+- optionally the paper figures that ``summary["paper"]["figures"]`` names
+  (paths relative to ``DIR``).
+
+Output: ``DIR/report.html``, written atomically. It is one file with no
+external resource: the figures are embedded as base64 PNG ``data:`` URIs,
+the CSS is inline, and it needs no JavaScript (the system parameters sit
+in a ``<details>`` element).
+
+Figures are drawn for :func:`figure_channels` (the key channels of
+``KEY_CHANNELS`` plus any channel that failed in ``fixed`` mode); the
+tables list every channel in the summary. Matplotlib is imported only when
+a figure is drawn (:mod:`verify.plots`).
+
+>>> path = build_report("out/")            # doctest: +SKIP
+>>> images = psd_images("out/")            # {"fixed/carbody.bounce.acc": b"\\x89PNG...", ...}  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import time
+import tomllib
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from freqsolver import channels as vocab
+from freqsolver.io import atomic_write_text
+
+__all__ = [
+    "build_report", "psd_images", "figure_channels", "mvf_channels", "valley_frequencies", "load_summary",
+    "KEY_CHANNELS", "FORMAT", "REPORT_NAME",
+]
+
+FORMAT = "railvib-verify/1"
+REPORT_NAME = "report.html"
+KEY_CHANNELS: tuple[str, ...] = (
+    "carbody.bounce.acc", "carbody.pitch.acc", "bogie1.bounce.acc", "bogie1.pitch.acc",
+    "wheelset1.bounce.acc", "contact1.force", "rail1.acc", "sleeper1.acc", "ballast1.acc",
+)
+_ALL_CHANNELS_FIGURES = 12      # a summary with at most this many channels gets figures for all of them
+_MAX_EXTRA_FAILED = 6           # failed fixed-mode channels added to the key channels, at most
+_MAX_LISTED_BANDS = 4           # failed bands named per table row
+_MODE_ORDER = ("fixed", "moving")
+_MODE_NOTE = {
+    "fixed": "Vehicle at a fixed track position over a moving irregularity — the same physics as the "
+             "frequency solver; the design target is that essentially every band 1–80 Hz passes.",
+    "moving": "Vehicle moving over the discrete supports. Its departures from the analytic spectra measure "
+              "the error of the stationary (fixed-position) assumption; reported, not a release gate.",
+}
+_IMAGE_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml",
+                ".gif": "image/gif", ".webp": "image/webp"}
+_psd_cache: dict[tuple, dict[str, bytes]] = {}
+
+
+# --------------------------------------------------------------------------- loading
+
+def load_summary(results_dir: str | Path) -> dict:
+    """Read and check ``DIR/summary.json``.
+
+    Parameters
+    ----------
+    results_dir : str or Path
+        The results folder.
+
+    Returns
+    -------
+    dict
+        The parsed summary.
+
+    Raises
+    ------
+    FileNotFoundError
+        When the folder has no ``summary.json``.
+    ValueError
+        When its ``format`` is not ``railvib-verify/1``.
+    """
+    p = Path(results_dir) / "summary.json"
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no summary.json in the results folder (run `verify run` or `verify compare`)")
+    with open(p, encoding="utf-8") as fh:
+        summary = json.load(fh)
+    fmt = summary.get("format") if isinstance(summary, dict) else None
+    if fmt != FORMAT:
+        raise ValueError(f"{p}: format {fmt!r} is not {FORMAT!r}")
+    return summary
+
+
+def _modes(summary: Mapping) -> list[str]:
+    modes = list(summary.get("modes") or {})
+    return sorted(modes, key=lambda m: (_MODE_ORDER.index(m) if m in _MODE_ORDER else len(_MODE_ORDER), m))
+
+
+def _order_key(ch: str) -> tuple[int, str]:
+    try:
+        return vocab.ALL_CHANNELS.index(ch), ch
+    except ValueError:
+        return len(vocab.ALL_CHANNELS), ch
+
+
+def _all_channels(summary: Mapping) -> list[str]:
+    names: set[str] = set()
+    for m in _modes(summary):
+        names.update((summary["modes"][m].get("channels") or {}).keys())
+    return sorted(names, key=_order_key)
+
+
+def figure_channels(summary: Mapping) -> list[str]:
+    """The channels that get figures in the report (all channels get table rows).
+
+    All channels when the summary has at most 12; otherwise the channels of
+    :data:`KEY_CHANNELS` that it has, plus up to six channels that failed in
+    ``fixed`` mode, in vocabulary order.
+
+    Parameters
+    ----------
+    summary : mapping
+        Parsed ``summary.json``.
+
+    Returns
+    -------
+    list of str
+    """
+    names = _all_channels(summary)
+    if len(names) <= _ALL_CHANNELS_FIGURES:
+        return names
+    chosen = [c for c in names if c in KEY_CHANNELS]
+    fixed = (summary.get("modes") or {}).get("fixed") or {}
+    failed = [c for c in names
+              if c not in chosen and not (fixed.get("channels") or {}).get(c, {}).get("passed", True)]
+    return sorted(chosen + failed[:_MAX_EXTRA_FAILED], key=_order_key)
+
+
+def _geometry(summary: Mapping) -> tuple[float | None, float | None]:
+    """(lc, lt) [m] from the run's resolved system TOML, or None where absent."""
+    try:
+        geo = tomllib.loads(summary.get("system_toml") or "")["vehicle"]["geometry"]
+        return float(geo["lc"]), float(geo["lt"])
+    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
+        return None, None
+
+
+def valley_frequencies(channel: str, speed_kmh: float, lc: float | None, lt: float | None,
+                       f_max: float = 100.0) -> dict[str, list[float]] | None:
+    """Geometric-filter valley frequencies [Hz] for a car-body or bogie channel, else None.
+
+    Car-body bounce: (2i−1) v / (2 lc); car-body pitch: j v / lc; bogie
+    bounce: (2i−1) v / (2 lt); bogie pitch: j v / lt (docs/conventions.md §10),
+    with v the speed in m/s.
+
+    Parameters
+    ----------
+    channel : str
+        Channel name (any quantity suffix).
+    speed_kmh : float
+        Running speed [km/h].
+    lc, lt : float or None
+        Bogie-pivot spacing and wheelbase [m]; None gives no valleys.
+    f_max : float
+        Highest valley returned [Hz].
+
+    Returns
+    -------
+    dict of str to list of float, or None
+        One labelled family of valley frequencies up to ``f_max``.
+    """
+    try:
+        base, _q = vocab.parse(channel)
+    except ValueError:
+        return None
+    body, _, motion = base.partition(".")
+    if body == "carbody":
+        length, sym = lc, "lc"
+    elif body.startswith("bogie"):
+        length, sym = lt, "lt"
+    else:
+        return None
+    if length is None or not speed_kmh or speed_kmh <= 0 or length <= 0:
+        return None
+    v = float(speed_kmh) / 3.6
+    n = int(f_max * length / v) + 2
+    if motion == "bounce":
+        freqs = [(2 * i - 1) * v / (2 * length) for i in range(1, n + 1)]
+        label = f"valleys (2i−1)v/(2{sym})"
+    elif motion == "pitch":
+        freqs = [j * v / length for j in range(1, n + 1)]
+        label = f"valleys j·v/{sym}"
+    else:
+        return None
+    return {label: [x for x in freqs if x <= f_max]}
+
+
+# --------------------------------------------------------------------------- figures
+
+def _file_key(results_dir: Path) -> tuple:
+    parts = [str(results_dir.resolve())]
+    for name in ("summary.json", "spectra.npz"):
+        try:
+            st = (results_dir / name).stat()
+            parts.append((st.st_mtime_ns, st.st_size))
+        except FileNotFoundError:
+            parts.append(None)
+    return tuple(parts)
+
+
+def _spectra(results_dir: Path):
+    p = results_dir / "spectra.npz"
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no spectra.npz in the results folder")
+    return np.load(p, allow_pickle=False)
+
+
+def _get(npz, key: str):
+    return npz[key] if key in npz.files else None
+
+
+class _FigurePool:
+    """One reusable figure per kind of plot (drawing on a reset axes is several times cheaper)."""
+
+    def __init__(self):
+        self._figs: dict[Any, tuple[Any, Any]] = {}
+
+    def get(self, kind):
+        from . import plots
+        if kind in self._figs:
+            fig, ax, _r = self._figs[kind]
+            plots.reset_axes(ax)
+        else:
+            fig, ax = plots.new_figure()
+            self._figs[kind] = (fig, ax, plots.PngRenderer())
+        return fig, ax
+
+    def png(self, kind) -> bytes:
+        fig, _ax, renderer = self._figs[kind]
+        return renderer.png(fig)
+
+
+def _render_psds(summary: Mapping, npz, names: Sequence[str], pool: _FigurePool | None = None) -> dict[str, bytes]:
+    from . import plots
+    pool = pool or _FigurePool()
+    out: dict[str, bytes] = {}
+    speed = summary.get("speed_kmh")
+    lc, lt = _geometry(summary)
+    f_ana = _get(npz, "analytic_f")
+    for ch in names:
+        ana = _get(npz, f"analytic/{ch}")
+        for m in _modes(summary):
+            ms = summary["modes"][m]
+            if ch not in (ms.get("channels") or {}):
+                continue
+            arrays = [_get(npz, f"{m}/{ch}/{k}") for k in ("f", "psd", "ci_lo", "ci_hi")]
+            if f_ana is None or ana is None or any(a is None for a in arrays):
+                continue
+            f_range = ms.get("f_range_hz") or None
+            valleys = valley_frequencies(ch, speed, lc, lt, f_max=(f_range[1] if f_range else 100.0))
+            kind = ("psd",) + plots.axis_scales(ch)
+            _fig, ax = pool.get(kind)
+            plots.psd_comparison(f_ana, ana, *arrays, channel=ch, mode=m, valleys=valleys, ax=ax,
+                                 f_range=f_range, confidence=ms.get("confidence"))
+            out[f"{m}/{ch}"] = pool.png(kind)
+    return out
+
+
+def psd_images(results_dir: str | Path, channels: Iterable[str] | None = None) -> dict[str, bytes]:
+    """PNG images of the PSD comparison, ``"mode/channel"`` -> PNG bytes (the report's own figures).
+
+    The result is cached per folder and file state, so calling this after
+    :func:`build_report` (e.g. from the Rerun writer) draws nothing again.
+
+    Parameters
+    ----------
+    results_dir : str or Path
+        The results folder (``summary.json`` and ``spectra.npz``).
+    channels : iterable of str, optional
+        Channels to draw; default :func:`figure_channels` of the summary.
+        Channels without spectra are left out.
+
+    Returns
+    -------
+    dict of str to bytes
+    """
+    return _psd_images(Path(results_dir), channels)
+
+
+def _psd_images(results_dir: Path, channels, pool: _FigurePool | None = None,
+                summary: Mapping | None = None) -> dict[str, bytes]:
+    given = None if channels is None else tuple(channels)
+    key = _file_key(results_dir) + (given,)
+    hit = _psd_cache.get(key)
+    if hit is None:
+        summary = load_summary(results_dir) if summary is None else summary
+        names = figure_channels(summary) if given is None else given
+        with _spectra(results_dir) as npz:
+            hit = _render_psds(summary, npz, names, pool)
+        while len(_psd_cache) >= 4:
+            _psd_cache.pop(next(iter(_psd_cache)))
+        _psd_cache[key] = hit
+    return dict(hit)
+
+
+def _band_ratio_png(summary: Mapping, ch: str, pool: _FigurePool) -> bytes | None:
+    from . import plots
+    fig = ax = None
+    for m in _modes(summary):
+        bands = ((summary["modes"][m].get("channels") or {}).get(ch) or {}).get("bands")
+        if not bands:
+            continue
+        if fig is None:
+            fig, ax = pool.get("ratio")
+        plots.band_ratio_plot(bands, channel=ch, mode=m, ax=ax, annotate=(m == "fixed"))
+    return pool.png("ratio") if fig is not None else None
+
+
+def _departure(d: Mapping) -> float:
+    dep = (d or {}).get("max_departure_db")
+    return abs(dep) if _finite(dep) else 0.0
+
+
+def _significant(d: Mapping) -> int:
+    return sum(bool(b.get("significant")) for b in (d or {}).get("bands") or ())
+
+
+def mvf_channels(summary: Mapping, names: Sequence[str], n: int = 6) -> list[str]:
+    """Channels drawn in the moving-vs-fixed figure: the ``n`` largest significant departures,
+    topped up with figure channels (in their order).
+
+    Parameters
+    ----------
+    summary : mapping
+        Parsed ``summary.json``.
+    names : sequence of str
+        The report's figure channels (see :func:`figure_channels`).
+    n : int
+        Number of channels.
+
+    Returns
+    -------
+    list of str
+    """
+    mvf = summary.get("moving_vs_fixed") or {}
+    have = [c for c in mvf if (mvf[c] or {}).get("bands")]
+    sig = sorted((c for c in have if _significant(mvf[c])), key=lambda c: (-_departure(mvf[c]), _order_key(c)))
+    chosen = sig[:n]
+    chosen += [c for c in names if c in have and c not in chosen][:max(n - len(chosen), 0)]
+    return chosen
+
+
+def _mvf_png(summary: Mapping, names: Sequence[str]) -> bytes | None:
+    from . import plots
+    mvf = summary.get("moving_vs_fixed") or {}
+    data = {ch: mvf[ch]["bands"] for ch in mvf_channels(summary, names)}
+    if not data:
+        return None
+    fig, ax = plots.new_figure(size=(9.6, 3.6))
+    plots.moving_vs_fixed_plot(data, ax=ax)
+    return plots.figure_png(fig)
+
+
+# --------------------------------------------------------------------------- HTML helpers
+
+def _e(x: Any) -> str:
+    return html.escape(str(x), quote=True)
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _g(x, digits: int = 3) -> str:
+    """Number with ``digits`` significant figures, or an em dash."""
+    if not _finite(x):
+        return "—" if x is None else _e(x)
+    if x == 0:
+        return "0"
+    if 1e-3 <= abs(x) < 1e5:
+        text = f"{x:.{digits}g}"
+        return f"{x:.0f}" if "e" in text else text
+    return f"{x:.{max(digits - 1, 0)}e}"
+
+
+def _f(x, nd: int = 2) -> str:
+    return f"{x:.{nd}f}" if _finite(x) else ("—" if x is None else _e(x))
+
+
+def _img(png: bytes, alt: str, mime: str = "image/png") -> str:
+    data = base64.b64encode(png).decode("ascii")
+    return f'<img src="data:{mime};base64,{data}" alt="{_e(alt)}" loading="eager">'
+
+
+def _unit(ch: str) -> str:
+    try:
+        from_vocab = vocab.unit(ch)
+    except ValueError:
+        return ""
+    return from_vocab.replace("^2", "²")
+
+
+def _badge(ok: bool | None, yes: str = "PASS", no: str = "FAIL") -> str:
+    if ok is None:
+        return '<span class="badge na">n/a</span>'
+    return f'<span class="badge {"pass" if ok else "fail"}">{yes if ok else no}</span>'
+
+
+def _anchor(ch: str) -> str:
+    return "ch-" + ch.replace(".", "-")
+
+
+def _failed_bands(bands: Sequence[Mapping]) -> str:
+    bad = [b for b in bands or () if not b.get("passed", True)]
+    if not bad:
+        return ""
+    parts = [f'{_g(b.get("fc"))} Hz (×{_f(b.get("ratio"))} [{_f(b.get("ci_lo"))}, {_f(b.get("ci_hi"))}])'
+             for b in bad[:_MAX_LISTED_BANDS]]
+    if len(bad) > _MAX_LISTED_BANDS:
+        parts.append(f"+{len(bad) - _MAX_LISTED_BANDS} more")
+    return "; ".join(parts)
+
+
+def _band_counts(c: Mapping) -> tuple[int | None, int | None]:
+    bands = c.get("bands")
+    if bands:
+        return sum(bool(b.get("passed")) for b in bands), len(bands)
+    n = c.get("n_bands")
+    rate = c.get("pass_rate")
+    if _finite(n) and _finite(rate):
+        return round(rate * n), int(n)
+    return None, None
+
+
+def _kv_table(rows: Iterable[tuple[str, str]], cls: str = "kv") -> str:
+    body = "".join(f"<tr><th>{_e(k)}</th><td>{v}</td></tr>" for k, v in rows)
+    return f'<table class="{cls}"><tbody>{body}</tbody></table>'
+
+
+# --------------------------------------------------------------------------- sections
+
+def _mode_passed(summary: Mapping, mode: str) -> bool | None:
+    ms = (summary.get("modes") or {}).get(mode)
+    if ms is None:
+        return None
+    p = ms.get("passed")
+    if mode == "fixed":
+        ex = (summary.get("exit") or {}).get("fixed_passed")
+        if ex is not None:
+            p = bool(p) and bool(ex) if p is not None else bool(ex)
+    return None if p is None else bool(p)
+
+
+def _failed_channels(summary: Mapping, mode: str) -> list[str]:
+    chans = ((summary.get("modes") or {}).get(mode) or {}).get("channels") or {}
+    return sorted((c for c, v in chans.items() if not v.get("passed", True)), key=_order_key)
+
+
+def _banner(summary: Mapping) -> str:
+    out = []
+    fixed = _mode_passed(summary, "fixed")
+    if fixed is False:
+        bad = _failed_channels(summary, "fixed")
+        links = ", ".join(f'<a href="#row-fixed-{_anchor(c)}">{_e(c)}</a>' for c in bad[:20])
+        more = f" and {len(bad) - 20} more" if len(bad) > 20 else ""
+        out.append('<div class="banner fail" id="fixed-verdict"><strong>FIXED-MODE VALIDATION FAILED</strong>'
+                   f' — {len(bad)} channel{"s" if len(bad) != 1 else ""} outside the analytic interval'
+                   f'{": " + links + more if bad else ""}. <code>verify run</code> exits non-zero.</div>')
+    elif fixed is True:
+        n = len(((summary.get("modes") or {}).get("fixed") or {}).get("channels") or {})
+        out.append('<div class="banner pass" id="fixed-verdict"><strong>Fixed-mode validation passed</strong>'
+                   f' — all {n} channels agree with the frequency solver within the intervals.</div>')
+    else:
+        out.append('<div class="banner info" id="fixed-verdict">No fixed-mode result in this folder.</div>')
+    mov = (summary.get("modes") or {}).get("moving")
+    if mov is not None:
+        chans = mov.get("channels") or {}
+        npass = sum(bool(v.get("passed")) for v in chans.values())
+        out.append(f'<div class="banner info">Moving mode: {npass} of {len(chans)} channels inside the intervals '
+                   '(informational: measures the stationary assumption\'s error; see '
+                   '<a href="#moving-vs-fixed">moving vs fixed</a>).</div>')
+    for m in _modes(summary):
+        if summary["modes"][m].get("partial"):
+            out.append(f'<div class="banner warn"><strong>Partial log</strong> — the {_e(m)}-mode MCAP '
+                       f'({_e(summary["modes"][m].get("mcap", "?"))}) was recovered from an interrupted run; '
+                       'its statistics use only the samples it holds.</div>')
+    return "\n".join(out)
+
+
+def _run_section(summary: Mapping, build_s: float | None) -> str:
+    modes = _modes(summary)
+    timings = summary.get("timings_s") or {}
+    rows = [
+        ("created", _e(summary.get("created", "—"))),
+        ("speed", f'{_g(summary.get("speed_kmh"), 4)} km/h'
+                  + (f' ({_g(summary["speed_kmh"] / 3.6, 4)} m/s)' if _finite(summary.get("speed_kmh")) else "")),
+        ("seed", _e(summary.get("seed", "—"))),
+        ("irregularity synthesis", _e(summary.get("synthesis", "—"))),
+    ]
+    lc, lt = _geometry(summary)
+    if lc is not None:
+        rows.append(("vehicle geometry", f"lc = {_g(lc)} m (bogie pivots), lt = {_g(lt)} m (wheelbase)"))
+    # durations, Welch settings and the frequency/time speed ratio: one column per mode
+    t_freq = timings.get("freqsolver")
+
+    def ratio(m):
+        wall = timings.get(f"timesim_{m}", summary["modes"][m].get("wall_s"))
+        if _finite(wall) and _finite(t_freq) and t_freq > 0:
+            return f"{_g(wall / t_freq)}×"
+        return "—"
+
+    def welch(m, key):
+        return (summary["modes"][m].get("welch") or {}).get(key)
+
+    def rng(m):
+        fr = summary["modes"][m].get("f_range_hz") or [None, None]
+        return f"{_g(fr[0])}–{_g(fr[-1])} Hz"
+
+    specs = [
+        ("MCAP log", lambda m: _e(summary["modes"][m].get("mcap", "—"))
+         + (' <b class="bad">(partial, recovered)</b>' if summary["modes"][m].get("partial") else "")),
+        ("analysed duration", lambda m: f'{_g(summary["modes"][m].get("duration_s"))} s'),
+        ("simulated time", lambda m: f'{_g(summary["modes"][m].get("simulated_s"))} s'),
+        ("sampling rate", lambda m: f'{_g(summary["modes"][m].get("fs_hz"), 4)} Hz'),
+        ("simulation wall time", lambda m: f'{_g(summary["modes"][m].get("wall_s"))} s'),
+        ("wall s per simulated s", lambda m: _g(summary["modes"][m].get("seconds_per_simulated_second"))),
+        ("time / frequency solver wall time", ratio),
+        ("Welch window, segment, overlap",
+         lambda m: f'{_e(welch(m, "window") or "—")}, {_e(welch(m, "nperseg") or "—")}, '
+                   f'{_e(welch(m, "noverlap") or "—")} samples'),
+        ("detrend, transient discarded", lambda m: f'{_e(welch(m, "detrend"))}, {_g(welch(m, "discard_s"))} s'),
+        ("segments, equivalent dof", lambda m: f'{_g(welch(m, "n_segments"))}, {_g(welch(m, "dof"), 4)}'),
+        ("confidence", lambda m: (_f(100 * summary["modes"][m]["confidence"], 1) + " %")
+         if _finite(summary["modes"][m].get("confidence")) else "—"),
+        ("bands, comparison range", lambda m: f'{_e(summary["modes"][m].get("bands", "—"))}, {rng(m)}'),
+        ("interval for synthesis", lambda m: _e(summary["modes"][m].get("method", "—"))),
+    ]
+    mode_table = ""
+    if modes:
+        head = "".join(f"<th>{_e(m)}</th>" for m in modes)
+        body = "".join(f"<tr><th>{_e(label)}</th>" + "".join(f"<td>{fn(m)}</td>" for m in modes) + "</tr>"
+                       for label, fn in specs)
+        mode_table = f'<table class="grid modes"><thead><tr><th></th>{head}</tr></thead><tbody>{body}</tbody></table>'
+    stage_names = {"freqsolver": "frequency solve", "timesim_fixed": "time simulation, fixed",
+                   "timesim_moving": "time simulation, moving", "read": "MCAP read", "welch": "Welch PSDs",
+                   "compare": "comparison", "report": "report", "rrd": "Rerun recording"}
+    t_rows = [(stage_names.get(k, k), f"{_g(v)} s") for k, v in timings.items()]
+    post = [k for k in ("read", "welch", "compare", "report", "rrd") if _finite(timings.get(k))]
+    if post:
+        t_rows.append((f"post-processing ({' + '.join(post)})", f"{_g(sum(timings[k] for k in post))} s"))
+    if build_s is not None:
+        t_rows.append(("this report file (built by verify.report)", f"{_g(build_s)} s"))
+    versions = summary.get("versions") or {}
+    toml = summary.get("system_toml") or ""
+    return (
+        '<section id="run"><h2>Run</h2><div class="cols">'
+        f'<div>{_kv_table(rows)}</div>'
+        f'<div><h3>Timings</h3>{_kv_table(t_rows)}</div>'
+        f'<div><h3>Versions</h3>{_kv_table((k, _e(v)) for k, v in versions.items())}</div></div>'
+        f'<h3>Logs, Welch settings and speed</h3><div class="scroll">{mode_table}</div>'
+        '<p class="note">Time / frequency solver wall time: the time-domain twin\'s wall time for the mode divided '
+        'by the frequency solver\'s (all channels).</p>'
+        '<details><summary>System parameters (resolved TOML)</summary>'
+        f'<pre>{_e(toml) if toml else "(not recorded)"}</pre></details></section>')
+
+
+def _verdict_table(summary: Mapping, mode: str, figs: set[str]) -> str:
+    ms = summary["modes"][mode]
+    chans = ms.get("channels") or {}
+    passed = _mode_passed(summary, mode)
+    nfail = len(_failed_channels(summary, mode))
+    rows = []
+    for ch in sorted(chans, key=_order_key):
+        c = chans[ch] or {}
+        ok = c.get("passed")
+        k, n = _band_counts(c)
+        unit = _unit(ch)
+        ci = c.get("rms_ratio_ci") or [None, None]
+        name = f'<a href="#{_anchor(ch)}">{_e(ch)}</a>' if ch in figs else _e(ch)
+        rate = c.get("pass_rate")
+        rows.append(
+            f'<tr id="row-{_e(mode)}-{_anchor(ch)}" class="{"pass" if ok else "fail"}" data-channel="{_e(ch)}" '
+            f'data-mode="{_e(mode)}" data-passed="{"true" if ok else "false"}">'
+            f'<td class="ch">{name}</td>'
+            f'<td>{_f(100 * rate, 0) + " %" if _finite(rate) else "—"}</td>'
+            f'<td>{f"{k}/{n}" if n is not None else "—"}</td>'
+            f'<td>{_g(c.get("rms_est"))} {unit}</td><td>{_g(c.get("rms_ana"))} {unit}</td>'
+            f'<td>{_f(c.get("rms_ratio"), 3)} [{_f(ci[0], 3)}, {_f(ci[-1], 3)}]</td>'
+            f'<td>{_f(c.get("lsd_db"), 2)}</td>'
+            f'<td class="bad">{_failed_bands(c.get("bands") or ())}</td>'
+            f'<td>{_badge(None if ok is None else bool(ok))}</td></tr>')
+    head = (f'<h3 id="verdicts-{_e(mode)}">{_e(mode)} mode {_badge(passed)} '
+            f'<span class="sub">{len(chans) - nfail} of {len(chans)} channels pass</span></h3>'
+            f'<p class="note">{_e(_MODE_NOTE.get(mode, ""))}</p>')
+    table = (
+        f'<table class="grid verdicts" data-mode="{_e(mode)}"><thead><tr><th>channel</th><th>band pass rate</th>'
+        '<th>bands passed</th><th>RMS time</th><th>RMS analytic</th><th>RMS ratio [interval]</th>'
+        '<th>LSD [dB]</th><th>failed bands: fc (ratio [interval])</th><th>verdict</th></tr></thead>'
+        f'<tbody>{"".join(rows)}</tbody></table>')
+    return head + f'<div class="scroll{" tall" if len(rows) > 24 else ""}">{table}</div>'
+
+
+def _verdicts_section(summary: Mapping, figs: set[str]) -> str:
+    modes = _modes(summary)
+    if not modes:
+        return '<section id="verdicts"><h2>Verdicts</h2><p>No mode results in this folder.</p></section>'
+    ms0 = summary["modes"][modes[0]]
+    conf = ms0.get("confidence")
+    intro = ('<p class="note">A band passes when the analytic band power lies inside the Welch estimate\'s '
+             f'{_f(100 * conf, 0) + " %" if _finite(conf) else ""} interval (ratio time/analytic with its '
+             'interval, from the equivalent degrees of freedom). RMS over the comparison range; LSD is the '
+             'log-spectral distance between estimate and analytic PSD.</p>')
+    return ('<section id="verdicts"><h2>Pass/fail per channel</h2>' + intro
+            + "".join(_verdict_table(summary, m, figs) for m in modes) + "</section>")
+
+
+def _mvf_section(summary: Mapping, mvf_png: bytes | None) -> str:
+    mvf = summary.get("moving_vs_fixed") or {}
+    if not mvf:
+        return ""
+    rows, statements = [], []
+    ranked = sorted((c for c in mvf if _significant(mvf[c])), key=lambda c: (-_departure(mvf[c]), _order_key(c)))
+    for ch in ranked:
+        if (mvf[ch] or {}).get("statement"):
+            statements.append(f"<li><b>{_e(ch)}</b>: {_e(mvf[ch]['statement'])}</li>")
+    for ch in sorted(mvf, key=lambda c: (-_departure(mvf[c]) if _significant(mvf[c]) else 0.0, _order_key(c))):
+        d = mvf[ch] or {}
+        bands = d.get("bands") or []
+        nsig = sum(bool(b.get("significant")) for b in bands)
+        dep = d.get("max_departure_db")
+        rows.append(
+            f'<tr class="{"sig" if nsig else ""}" data-channel="{_e(ch)}"><td class="ch">{_e(ch)}</td>'
+            f'<td>{(("+" if _finite(dep) and dep > 0 else "") + _f(dep, 2)) if dep is not None else "—"}</td>'
+            f'<td>{_g(d.get("at_hz"))}</td><td>{nsig}/{len(bands)}</td>'
+            f'<td class="left">{_e(d.get("statement", ""))}</td></tr>')
+    fig = f'<figure class="wide">{_img(mvf_png, "moving vs fixed band power ratio")}</figure>' if mvf_png else ""
+    if ranked:
+        more = (f'<p class="note">{len(statements) - 10} more in the table below.</p>'
+                if len(statements) > 10 else "")
+        lst = (f'<p>{len(ranked)} of {len(mvf)} channels differ significantly in at least one band'
+               f'{"; the largest departures:" if statements else "."}</p>'
+               f'<ul class="statements">{"".join(statements[:10])}</ul>{more}')
+    else:
+        lst = '<p>No channel differs significantly between the moving and the fixed vehicle.</p>'
+    return (
+        '<section id="moving-vs-fixed"><h2>Moving vs fixed</h2>'
+        '<p class="note">Band power of the moving-vehicle run over that of the fixed-vehicle run, per band, with '
+        'its interval; a band is significant when the interval excludes 1 (0 dB). This is the measured error of '
+        'treating the discretely supported track as stationary.</p>'
+        f'{lst}{fig}<h3>All channels, largest significant departure first</h3>'
+        f'<div class="scroll{" tall" if len(rows) > 24 else ""}">'
+        '<table class="grid mvf"><thead><tr><th>channel</th><th>largest departure [dB]</th><th>at [Hz]</th>'
+        '<th>significant bands</th><th>statement</th></tr></thead>'
+        f'<tbody>{"".join(rows)}</tbody></table></div></section>')
+
+
+def _channel_card(summary: Mapping, ch: str, psd: Mapping[str, bytes], ratio_png: bytes | None) -> str:
+    modes = _modes(summary)
+    imgs = [f'<figure>{_img(psd[f"{m}/{ch}"], f"PSD {ch} {m}")}</figure>' for m in modes if f"{m}/{ch}" in psd]
+    missing = [m for m in modes if f"{m}/{ch}" not in psd and ch in (summary["modes"][m].get("channels") or {})]
+    if ratio_png:
+        imgs.append(f'<figure>{_img(ratio_png, f"band ratio {ch}")}</figure>')
+    rows = []
+    for m in modes:
+        c = (summary["modes"][m].get("channels") or {}).get(ch)
+        if c is None:
+            continue
+        ci = c.get("rms_ratio_ci") or [None, None]
+        k, n = _band_counts(c)
+        rows.append(f'<tr class="{"pass" if c.get("passed") else "fail"}"><th>{_e(m)}</th>'
+                    f'<td>{f"{k}/{n}" if n is not None else "—"}</td>'
+                    f'<td>{_f(c.get("rms_ratio"), 3)} [{_f(ci[0], 3)}, {_f(ci[-1], 3)}]</td>'
+                    f'<td>{_f(c.get("lsd_db"), 2)}</td><td>{_badge(c.get("passed"))}</td></tr>')
+    stmt = ((summary.get("moving_vs_fixed") or {}).get(ch) or {}).get("statement")
+    facts = ('<div class="facts"><table class="grid"><thead><tr><th>mode</th><th>bands passed</th>'
+             '<th>RMS ratio [interval]</th><th>LSD [dB]</th><th>verdict</th></tr></thead>'
+             f'<tbody>{"".join(rows)}</tbody></table>'
+             + (f'<p><b>moving vs fixed:</b> {_e(stmt)}</p>' if stmt else "")
+             + (f'<p class="note">No spectra saved for {", ".join(map(_e, missing))}.</p>' if missing else "")
+             + '</div>')
+    # two columns: PSD fixed | PSD moving, then band ratio | the channel's numbers
+    cells = imgs + [facts]
+    if len(cells) % 2:
+        cells.append("<div></div>")
+    failed = any(not ((summary["modes"][m].get("channels") or {}).get(ch) or {}).get("passed", True)
+                 for m in modes if m == "fixed")
+    return (f'<article class="card{" failed" if failed else ""}" id="{_anchor(ch)}"><h3>{_e(ch)} '
+            f'<span class="sub">{_e(_psd_unit(ch))}</span></h3><div class="figs">{"".join(cells)}</div></article>')
+
+
+def _psd_unit(ch: str) -> str:
+    try:
+        from .plots import unit_text
+        return "PSD in " + unit_text(vocab.psd_unit(ch))
+    except ValueError:
+        return ""
+
+
+def _group(ch: str) -> str:
+    try:
+        return vocab.group(ch)
+    except ValueError:
+        return "other"
+
+
+def _spectra_section(summary: Mapping, names: Sequence[str], psd: Mapping[str, bytes],
+                     ratios: Mapping[str, bytes | None]) -> str:
+    if not names:
+        return ""
+    lc, lt = _geometry(summary)
+    groups: dict[str, list[str]] = {}
+    for ch in names:
+        groups.setdefault(_group(ch), []).append(ch)
+    parts = []
+    for g, chs in groups.items():
+        parts.append(f'<h3 class="group">{_e(g)}</h3>' + "".join(_channel_card(summary, c, psd, ratios.get(c))
+                                                             for c in chs))
+    total = len(_all_channels(summary))
+    vnote = (f" Dashed vertical lines: geometric-filter valleys of the car body (lc = {_g(lc)} m) and bogies "
+             f"(lt = {_g(lt)} m) at {_g(summary.get('speed_kmh'), 4)} km/h.") if lc is not None else ""
+    return ('<section id="spectra"><h2>Spectra and band ratios</h2>'
+            f'<p class="note">Figures for {len(names)} of {total} channels (key channels and any channel that failed '
+            'in fixed mode); every channel is in the tables above. Black: analytic PSD (freqsolver); blue: Welch '
+            f'estimate (timesim) with its shaded interval.{vnote} Band ratios: circles fixed, squares moving, '
+            'red = failed band.</p>' + "".join(parts) + "</section>")
+
+
+def _paper_section(summary: Mapping, results_dir: Path) -> str:
+    paper = summary.get("paper")
+    if not paper:
+        return ""
+    rows = []
+    for c in paper.get("claims") or []:
+        holds = c.get("holds")
+        rows.append(f'<tr class="{"pass" if holds else "fail"}" data-claim="{_e(c.get("id", ""))}">'
+                    f'<td class="left">{_e(c.get("id", ""))}</td><td class="left">{_e(c.get("claim", ""))}</td>'
+                    f'<td class="left">{_e(c.get("metric", ""))}</td><td>{_e(c.get("value", ""))}</td>'
+                    f'<td>{_badge(None if holds is None else bool(holds), "holds", "does not hold")}</td></tr>')
+    figs, missing = [], []
+    root = results_dir.resolve()
+    for name in paper.get("figures") or []:
+        p = (results_dir / str(name)).resolve()
+        mime = _IMAGE_TYPES.get(p.suffix.lower())
+        if root not in p.parents or mime is None or not p.is_file():
+            missing.append(str(name))
+            continue
+        figs.append(f'<figure>{_img(p.read_bytes(), str(name), mime)}<figcaption>{_e(name)}</figcaption></figure>')
+    nh = sum(bool(c.get("holds")) for c in paper.get("claims") or [])
+    table = ('<table class="grid claims"><thead><tr><th>id</th><th>claim (Xu et al. 2016, Section 5)</th>'
+             f'<th>metric</th><th>value</th><th>holds?</th></tr></thead><tbody>{"".join(rows)}</tbody></table>')
+    return ('<section id="paper"><h2>Paper claims</h2>'
+            f'<p class="note">{nh} of {len(rows)} claims hold.</p><div class="scroll">{table}</div>'
+            + (f'<div class="figs">{"".join(figs)}</div>' if figs else "")
+            + (f'<p class="note">Figures listed but not found in the results folder: {_e(", ".join(missing))}</p>'
+               if missing else "") + "</section>")
+
+
+_CSS = """
+:root{--fail:#c0162b;--pass:#1e7a3c;--ink:#1d232b;--mute:#5b6570;--line:#dfe3e8}
+*{box-sizing:border-box}
+body{margin:0;background:#f4f5f7;color:var(--ink);
+  font:14px/1.45 "DejaVu Sans",system-ui,-apple-system,"Segoe UI",Roboto,Arial,sans-serif}
+header{background:#1d2a3a;color:#fff;padding:14px 24px}
+header h1{margin:0;font-size:21px;font-weight:600}
+header p{margin:2px 0 0;color:#c9d3df;font-size:13px}
+nav{background:#fff;border-bottom:1px solid var(--line);padding:6px 24px;font-size:13px;position:sticky;top:0;z-index:2}
+nav a{margin-right:14px;color:#1f5fa8;text-decoration:none;white-space:nowrap;display:inline-block}
+nav .chs{display:block;font-size:12px;margin-top:2px}
+nav .chs a{margin-right:10px;font-family:"DejaVu Sans Mono",monospace}
+main{max-width:1240px;margin:0 auto;padding:12px 20px 40px}
+section{background:#fff;border:1px solid var(--line);border-radius:6px;padding:8px 18px 14px;margin:14px 0}
+h2{font-size:18px;margin:8px 0 8px;border-bottom:1px solid var(--line);padding-bottom:4px}
+h3{font-size:15px;margin:14px 0 6px}
+h3.group{text-transform:capitalize;color:var(--mute);border-bottom:1px dashed var(--line);margin-top:20px}
+.sub{font-weight:400;color:var(--mute);font-size:13px;margin-left:6px}
+.note{color:var(--mute);font-size:12.5px;margin:4px 0 8px}
+.banner{border-radius:6px;padding:10px 14px;margin:12px 0 0;font-size:14px}
+.banner.fail{background:#fde8ea;border:2px solid var(--fail);color:#7d0d1b;font-size:16px}
+.banner.fail strong{font-size:18px;letter-spacing:.02em}
+.banner.pass{background:#e6f4ea;border:1px solid #8cc79f;color:#14532a}
+.banner.info{background:#eef3f9;border:1px solid #c4d3e6}
+.banner.warn{background:#fff6df;border:1px solid #e6c35c}
+.badge{display:inline-block;padding:0 7px;border-radius:3px;font-size:12px;font-weight:700;color:#fff;
+  vertical-align:1px}
+.badge.pass{background:var(--pass)}.badge.fail{background:var(--fail)}.badge.na{background:#8a939c}
+table{border-collapse:collapse;font-size:12.5px}
+th,td{padding:3px 8px;border-bottom:1px solid var(--line);text-align:right;vertical-align:top;white-space:nowrap}
+td.left,td.bad{white-space:normal}
+.tall{max-height:560px;overflow:auto;border:1px solid var(--line);border-radius:4px}
+table.modes th{text-align:left;font-weight:400;color:var(--mute)}
+table.modes thead th{font-weight:600;color:var(--ink);text-align:center}
+table.modes td{text-align:left}
+b.bad{color:var(--fail)}
+thead th{background:#f0f2f5;text-align:center;font-weight:600;position:sticky;top:0}
+table.kv th{text-align:left;color:var(--mute);font-weight:400;padding-left:0}
+table.kv td{text-align:left}
+td.ch,td.left{text-align:left}
+td.ch{font-family:"DejaVu Sans Mono",monospace;font-size:12px;white-space:nowrap}
+td.bad{color:var(--fail);text-align:left;font-size:12px;min-width:180px}
+tr.fail td{background:#fdeef0}
+tr.fail td.ch{font-weight:700}
+tr.sig td{background:#fff8e6}
+.scroll{overflow-x:auto}
+.cols{display:flex;flex-wrap:wrap;gap:8px 40px}
+details{margin:8px 0}
+summary{cursor:pointer;color:#1f5fa8}
+pre{background:#f6f8fa;border:1px solid var(--line);padding:8px;font-size:12px;max-height:420px;overflow:auto}
+.card{border-top:1px solid var(--line);padding:4px 0 8px}
+.card.failed h3{color:var(--fail)}
+.figs{display:grid;grid-template-columns:repeat(2,minmax(0,1fr));gap:8px 12px;align-items:start}
+figure{margin:0}
+figure img{display:block;max-width:100%;height:auto;border:1px solid var(--line);background:#fff}
+figure.wide img{max-width:100%}
+figcaption{font-size:12px;color:var(--mute)}
+.facts p{margin:6px 0;font-size:13px}
+ul.statements{margin:4px 0 10px;padding-left:20px}
+footer{color:var(--mute);font-size:12px;text-align:center;padding:10px}
+"""
+
+
+def _html(summary: Mapping, results_dir: Path, names: Sequence[str], psd: Mapping[str, bytes],
+          ratios: Mapping[str, bytes | None], mvf_png: bytes | None, build_s: float) -> str:
+    figs = set(names)
+    verdict = _mode_passed(summary, "fixed")
+    title = f'railvib validation — {_g(summary.get("speed_kmh"), 4)} km/h, seed {summary.get("seed", "?")}'
+    nav = ['<a href="#run">Run</a>', '<a href="#verdicts">Pass/fail</a>']
+    if summary.get("moving_vs_fixed"):
+        nav.append('<a href="#moving-vs-fixed">Moving vs fixed</a>')
+    if names:
+        nav.append('<a href="#spectra">Spectra</a>')
+    if summary.get("paper"):
+        nav.append('<a href="#paper">Paper claims</a>')
+    if names:
+        nav.append('<span class="chs">' + "".join(f'<a href="#{_anchor(c)}">{_e(c)}</a>' for c in names[:16])
+                   + "</span>")
+    subtitle = (f'{"FIXED-MODE FAILED" if verdict is False else "fixed mode passed" if verdict else "no fixed mode"}'
+                f' · modes: {", ".join(_modes(summary)) or "none"} · created {_e(summary.get("created", "?"))}')
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        f'<title>{_e(title)}</title><style>{_CSS}</style></head><body>'
+        f'<header><h1>{_e(title)}</h1><p>{subtitle}</p></header>'
+        f'<nav>{"".join(nav)}</nav><main>'
+        f'{_banner(summary)}'
+        f'{_run_section(summary, build_s)}'
+        f'{_verdicts_section(summary, figs)}'
+        f'{_mvf_section(summary, mvf_png)}'
+        f'{_spectra_section(summary, names, psd, ratios)}'
+        f'{_paper_section(summary, results_dir)}'
+        f'</main><footer>{_e(FORMAT)} · built by verify.report in {build_s:.2f} s from '
+        f'{_e(results_dir.name or str(results_dir))}/summary.json and spectra.npz</footer></body></html>\n')
+
+
+def build_report(results_dir: str | Path, *, channels: Iterable[str] | None = None) -> Path:
+    """Write ``DIR/report.html`` (atomically) from ``DIR/summary.json`` and ``DIR/spectra.npz``.
+
+    Parameters
+    ----------
+    results_dir : str or Path
+        The results folder; see the module docstring for its layout.
+    channels : iterable of str, optional
+        Channels that get figures; default :func:`figure_channels`. The
+        tables always list every channel.
+
+    Returns
+    -------
+    Path
+        The report file.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``summary.json`` or ``spectra.npz`` is missing.
+    ValueError
+        When the summary's format is not ``railvib-verify/1``.
+    """
+    t0 = time.perf_counter()
+    results_dir = Path(results_dir)
+    summary = load_summary(results_dir)
+    names = list(figure_channels(summary) if channels is None else channels)
+    pool = _FigurePool()
+    psd = _psd_images(results_dir, channels if channels is None else names, pool, summary)
+    ratios = {ch: _band_ratio_png(summary, ch, pool) for ch in names}
+    mvf_png = _mvf_png(summary, names)
+    text = _html(summary, results_dir, names, psd, ratios, mvf_png, time.perf_counter() - t0)
+    return atomic_write_text(results_dir / REPORT_NAME, text)
