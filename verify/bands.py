@@ -43,7 +43,7 @@ import numpy as np
 
 from freqsolver.errors import ModelInputError
 
-from .welch import SpectralEstimate, WelchSettings, n_segments, welch_covariance
+from .welch import SpectralEstimate, WelchSettings, welch_covariance
 
 __all__ = [
     "Band",
@@ -54,6 +54,8 @@ __all__ = [
     "band_power_estimate",
     "band_power_analytic",
     "integrate_loglog",
+    "interp_loglog",
+    "as_band",
 ]
 
 _NOMINAL = (1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0)
@@ -281,7 +283,13 @@ def band_power_estimate(est: SpectralEstimate, band) -> tuple[float, float]:
     Power ``sum psd_j df`` over the bins whose centres lie in ``[f1, f2)``
     (:func:`band_bins`); dof :func:`band_dof` weighted by the estimate itself
     (Satterthwaite: ``2 (sum S)^2 / S^T kappa S``; the noise in the weights
-    lowers it by ~``2/nu_bin``, i.e. slightly conservative).
+    lowers it by ~``2/nu_bin``, i.e. slightly conservative). This needs
+    nothing but the estimate and is right for Gaussian signals whose spectrum
+    is smooth over the window's bandwidth (+-2 bins for Hann); it overstates
+    the dof of a band holding a peak only ~2 bins wide (by 20 % in the tests)
+    and is far too conservative for random-phase synthesis.
+    :func:`verify.compare.compare_channel` therefore uses the exact moments
+    under the analytic spectrum instead.
 
     Parameters
     ----------

@@ -18,9 +18,11 @@ matched in mean and variance: Satterthwaite). The band passes when the ratio
 
 and the band passes when ``ci`` contains 1, i.e. when the analytic band power
 lies inside the estimate's interval. ``b`` is the estimator's own expectation
-under H0 relative to the exact integral: leakage through the window (bins
-near a deep notch or a band edge next to a strong peak), typically within
-1e-3 of 1 and reported as ``expected_ratio``.
+under H0 relative to the exact integral: leakage through the window. It is
+within 1e-3 of 1 for smooth spectra and a few per cent in bands next to a
+sharp resonance or a deep notch (5 % beside a 5 %-damped peak two bins wide
+in the tests); it is reported as ``expected_ratio`` and folded into the
+interval rather than counted as a disagreement.
 
 Moments under H0 for the two synthesis methods
 ----------------------------------------------
@@ -56,11 +58,13 @@ cancel and ``V_rp`` is ~0.1 ``V_g`` (the ~0.09 measured for single bins in
 the period, neighbouring lines are unresolved and ``V_rp -> V_g``. Because the
 result is a small difference it is computed exactly, line by line: ``G_kl``
 vanishes unless two lines share a bin within ``LEAK_BINS`` bins of the band, so
-only ``|k - l| <= (2 LEAK_BINS + 1) df / df_L`` is summed (lines more than
-``LEAK_BINS`` bins away from every band bin are left out: for Hann their
-``|W|^2`` is below 2e-6 of the peak). Cost: ~``n_lines x 2 LEAK_BINS df/df_L``
-per band, cached per (settings, band, line spacing): ~0.1 s for all 1/3-octave
-bands of a 60 s, 2 kHz log once, then ~1 ms per channel.
+only ``|k - l| <= (2 LEAK_BINS + 2) df / df_L`` is summed (lines more than
+``LEAK_BINS`` bins away from every band bin are left out: for Hann
+``|W|^2`` there is below 1.5e-6 of its peak and holds 1.8e-6 of its energy).
+Cost: ~``n_lines x 2 LEAK_BINS df/df_L`` per band, built once per (settings,
+band, line spacing) and cached (0.2 s for the 18 bands and the range of a
+60 s, 2 kHz log); each channel then costs ~1 ms per band (the whole
+comparison of 82 such channels, Welch included, takes ~1 s).
 
 * **Gaussian without line spacing** (``line_spacing_hz=None``: a continuous
   spectrum) uses the Gaussian formula on quadrature lines finer than the
@@ -70,11 +74,39 @@ bands of a 60 s, 2 kHz log once, then ~1 ms per channel.
   shortcut ``df^2 sum_{j,j'} S_j S_j' kappa(j - j')`` (:func:`verify.bands.band_dof`)
   is 20 % low in variance for a band holding a resonance two bins wide.
 
-The chi-square shape matched to (mu, V) is the standard Satterthwaite
-approximation; its coverage is checked over many seeds for both methods in
-``tests/verify/test_compare.py`` (``interval="montecarlo"`` is an independent
-alternative: the quantiles of the estimator over ``n_mc`` synthetic
-random-phase or Gaussian logs with the same lines, settings and bands).
+Long records
+------------
+The banded kernel costs ~``n_lines x 2 LEAK_BINS df/df_L`` and ``df/df_L`` grows
+with the record (about ``K/2`` lines per bin when the record is one synthesis
+period), so beyond ``EXACT_BUDGET`` entries (a 60 s, 2 kHz log needs 1e6; a
+~140 s log reaches 6e6) the moments come from the lag form of the same sums:
+``V_g = c^2 [K v_0 + 2 sum_{m>=1} (K - m) v_m]``, ``v_m = sum_{j,j'} |C_m(j,j')|^2``,
+``C_m(j,j') = (1/2) int S W(j - f/df) conj(W(j' - f/df)) e^{2 pi i f m step/fs} df``
+(segment lag ``m``), by quadrature on nodes ``fs/(P step)`` apart, which makes
+the phase periodic in the node index so that all lags come from one FFT of
+length ``P`` of the folded sums (lags alias-free to ~``P/2``; ``P`` doubles
+until the correlation has decayed there). Random phase then takes
+``V_rp = V_g - sum_k (u_k B(f_k))^2`` over the actual lines. This leaves out
+only the correlation across the synthesis period (a record within one period
+of the lines sees it only in its last few lags): 1e-4 of ``V_g`` and
+1.5e-3 of ``V_rp`` against the banded kernel in the tests.
+
+Coverage
+--------
+The chi-square shape matched to (mu, V) is the Satterthwaite approximation.
+Its coverage is checked over many seeds for both methods in
+``tests/verify/test_compare.py``. Measured over 3000 seeds x 12 bands, with a
+record/period ratio of 1.0, 0.93 and 0.5: 89.7-90.2 % at 90 % for both
+methods; at 99 %, 98.9-99.0 % (Gaussian) and 98.75-99.0 % (random phase).
+The random-phase band power has the right mean and variance, but a slight
+*negative* skew (-0.1 .. -0.35) that the chi-square (skew +0.05 .. +0.1)
+does not carry: its lower 0.5 % tail holds 0.5-1.2 %. Under the Gaussian
+chi-square a random-phase log is covered 100 % at 90 %, so that interval
+is conservative for random phase. ``interval="montecarlo"`` is an
+independent alternative: the quantiles of the estimator over ``n_mc``
+synthetic random-phase or Gaussian logs with the same lines, settings and
+bands. It carries the true shape, costs ~5 ms per replicate for a 60 s,
+2 kHz log, and needs ``n_mc >= 20 / (1 - confidence)``.
 
 The analytic PSD
 ----------------
@@ -92,8 +124,7 @@ import hashlib
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
-from functools import lru_cache
-from typing import Callable, Mapping
+from typing import Mapping
 
 import numpy as np
 import scipy.fft as sfft
@@ -103,12 +134,13 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from freqsolver.errors import ModelInputError
 
-from .bands import Band, as_band, band_bins, integrate_loglog, interp_loglog, third_octave_bands, user_bands
+from .bands import Band, as_band, band_bins, integrate_loglog, interp_loglog, third_octave_bands
 from .welch import SpectralEstimate, WelchSettings, n_segments, settings_for, welch, window_response
 
 __all__ = [
     "METHODS",
     "LEAK_BINS",
+    "EXACT_BUDGET",
     "BandComparison",
     "ChannelComparison",
     "Comparison",
@@ -119,12 +151,20 @@ __all__ = [
     "compare_channel",
     "compare_log",
     "min_pass_rate_for",
+    "format_band_table",
 ]
 
 METHODS = ("gaussian", "random_phase")
 INTERVALS = ("exact", "montecarlo")
 # bins either side of a band whose lines/leakage are included in the moments (Hann |W|^2 < 2e-6 of its peak beyond)
 LEAK_BINS = 6
+# largest banded line kernel (lines x partners) built; beyond it the lag method is used (module docstring)
+EXACT_BUDGET = 6e6
+# lag period of the quadrature of the lag method (lags alias-free up to ~P/2), and its cap
+_LAG_PERIOD = 64
+_LAG_PERIOD_MAX = 1024
+# memory held by the cached kernels of each kind [bytes]
+_CACHE_BYTES = 400 * 2**20
 # analytic grid points per bin when no line spacing is given (analysis_frequencies)
 _SUB = 16
 
@@ -210,6 +250,8 @@ class ChannelComparison:
         Pass-rate threshold used.
     rms_passed : bool
         Whether ``rms_ratio_ci`` contains 1.
+    skipped_bands : tuple of Band
+        Bands left out because they hold no Welch bin (``unresolved="skip"``).
     """
 
     channel: str
@@ -226,6 +268,7 @@ class ChannelComparison:
     f_range: tuple = (float("nan"), float("nan"))
     min_pass_rate: float = 1.0
     rms_passed: bool = True
+    skipped_bands: tuple = ()
 
     @property
     def failed_bands(self) -> tuple:
@@ -240,7 +283,7 @@ class ChannelComparison:
         str
         """
         return format_band_table(self.bands, header=f"{self.channel or 'channel'} ({self.method}, "
-                                                    f"{100 * self.confidence:g} %)")
+                                                    f"{100 * self.confidence:.8g} %)")
 
 
 @dataclass(frozen=True)
@@ -296,14 +339,49 @@ def format_band_table(bands, header: str = "") -> str:
     str
     """
     lines = [header] if header else []
-    lines.append(f"{'fc [Hz]':>8} {'span [Hz]':>17} {'bins':>5} {'ratio':>8} {'interval':>19} {'dof':>9}  verdict")
+    lines.append(f"{'band':>9} {'span [Hz]':>17} {'bins':>5} {'ratio':>8} {'interval':>19} {'dof':>9}  verdict")
     for b in bands:
-        lines.append(f"{b.band.nominal:>8g} {b.f_lo:>8.3f}-{b.f_hi:<8.3f} {b.n_bins:>5d} {b.ratio:>8.4f} "
+        lines.append(f"{b.band.label:>9} {b.f_lo:>8.3f}-{b.f_hi:<8.3f} {b.n_bins:>5d} {b.ratio:>8.4f} "
                      f"[{b.ci_lo:>7.4f}, {b.ci_hi:>7.4f}] {b.dof:>9.4g}  {'pass' if b.passed else 'FAIL'}")
     return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- kernels
+def _bytes_lru(max_bytes: int):
+    """Memoise a function of hashable arguments, evicting the least recently used results beyond max_bytes."""
+    def deco(fn):
+        store: OrderedDict = OrderedDict()
+        held = [0]
+
+        def size(res):
+            items = res if isinstance(res, tuple) else tuple(vars(res).values())
+            return sum(a.nbytes for a in items if isinstance(a, np.ndarray))
+
+        def wrapper(*args):
+            hit = store.get(args)
+            if hit is not None:
+                store.move_to_end(args)
+                return hit[0]
+            res = fn(*args)
+            nb = size(res)
+            store[args] = (res, nb)
+            held[0] += nb
+            while held[0] > max_bytes and len(store) > 1:
+                _, (_, old) = store.popitem(last=False)
+                held[0] -= old
+            return res
+
+        def cache_clear():
+            store.clear()
+            held[0] = 0
+
+        wrapper.cache_clear = cache_clear
+        wrapper.__wrapped__ = fn
+        wrapper.__doc__ = fn.__doc__
+        return wrapper
+    return deco
+
+
 @dataclass(frozen=True, eq=False)
 class _LineKernel:
     f: np.ndarray       # (L,) line frequencies [Hz]
@@ -311,7 +389,7 @@ class _LineKernel:
     Q: np.ndarray       # (L, Lb+1): Q[k, 0] = B_k^2, Q[k, d] = (c^2/4) |D_d|^2 |G_{k,k+d}|^2
 
 
-@lru_cache(maxsize=256)
+@_bytes_lru(_CACHE_BYTES)
 def _line_kernel(settings: WelchSettings, K: int, j_lo: int, j_hi: int, df_lines: float,
                  f_min: float, f_max: float) -> _LineKernel:
     """Band kernel and banded |M_kl|^2 of the lines within LEAK_BINS (+1) bins of bins j_lo..j_hi."""
@@ -430,6 +508,9 @@ def _moments(settings, n_samples, K, j0, j1, fa, Sa, method, line_spacing_hz, li
         dfl = continuum_spacing(settings, K)
     else:
         dfl = _positive("line_spacing_hz", line_spacing_hz)
+    if _line_kernel_size(settings, j0, j1, dfl) > EXACT_BUDGET:
+        return _lag_moments(settings, K, j0, j1, fa, Sa, method, None if line_spacing_hz is None else dfl,
+                            fmin, fmax)
     kern = _line_kernel(settings, K, j0, j1, dfl, fmin, fmax)
     u = _analytic_at(fa, Sa, kern.f) * dfl
     mu = float(np.dot(u, kern.mean_w))
@@ -438,6 +519,86 @@ def _moments(settings, n_samples, K, j0, j1, fa, Sa, method, line_spacing_hz, li
     var = 2 * float(np.einsum("kd,kd->k", kern.Q[:, 1:], U[:, 1:]) @ u) if Lb else 0.0
     if method == "gaussian":
         var += float(np.dot(u**2, kern.Q[:, 0]))
+    dof = 2 * mu**2 / var if var > 0 else math.inf
+    return BandMoments(mean=mu, var=var, dof=dof)
+
+
+def _line_kernel_size(settings, j0, j1, dfl) -> float:
+    """Entries of the banded line kernel (lines x partners) for bins j0..j1 at line spacing dfl."""
+    lpb = settings.df / dfl
+    return (j1 - j0 + 2 * LEAK_BINS + 3) * lpb * ((2 * LEAK_BINS + 2) * lpb + 2)
+
+
+@_bytes_lru(_CACHE_BYTES // 2)
+def _lag_geometry(settings: WelchSettings, j_lo: int, j_hi: int, P: int, f_min: float, f_max: float):
+    """Quadrature nodes f_i = i fs/(P step) around bins j_lo..j_hi, their window values and fold indices."""
+    N, fs, step = settings.nperseg, float(settings.fs), settings.step
+    df = fs / N
+    J = LEAK_BINS
+    ns = 2 * J + 2
+    h = fs / (P * step)
+    lo = max(f_min, (j_lo - J - 1) * df, h)
+    hi = min(f_max, (j_hi + J + 1) * df, fs / 2)
+    i = np.arange(math.ceil(lo / h * (1 - 1e-12)), math.floor(hi / h * (1 + 1e-12)) + 1)
+    f = i * h
+    r = f / df
+    jj = np.ceil(r - J - 1).astype(np.int64)[:, None] + np.arange(ns)[None, :]
+    ok = (jj >= j_lo) & (jj <= j_hi)
+    W = np.where(ok, window_response(settings.window, N, jj - r[:, None]), 0.0)
+    nb = j_hi - j_lo + 1
+    ja = np.clip(jj - j_lo, 0, nb - 1)
+    # flat fold index of the pair (j, j') = (slot a, slot b) of node i:
+    # ((j - j_lo) (2 ns - 1) + (b - a + ns - 1)) P + (i mod P)
+    a = np.arange(ns)
+    dj = (a[None, :] - a[:, None]) + ns - 1
+    idx = ((ja[:, :, None] * (2 * ns - 1) + dj[None, :, :]) * P + (i % P)[:, None, None])
+    E = N * float(np.sum(settings.window_array() ** 2))
+    B = np.sum(np.abs(W) ** 2, axis=1) / E
+    for arr in (f, W, idx, B):
+        arr.setflags(write=False)
+    return f, h, W, idx.ravel(), B, nb * (2 * ns - 1)
+
+
+def _band_kernel_at(settings, j_lo, j_hi, fq):
+    """B(f) = sum_{j in band} |W(j - f/df)|^2 / (N sum w^2) at frequencies fq (within LEAK_BINS + 1 bins)."""
+    N = settings.nperseg
+    J = LEAK_BINS
+    r = fq / settings.df
+    jj = np.ceil(r - J - 1).astype(np.int64)[:, None] + np.arange(2 * J + 2)[None, :]
+    ok = (jj >= j_lo) & (jj <= j_hi)
+    W2 = np.where(ok, np.abs(window_response(settings.window, N, jj - r[:, None])) ** 2, 0.0)
+    return np.sum(W2, axis=1) / (N * float(np.sum(settings.window_array() ** 2)))
+
+
+def _lag_moments(settings, K, j0, j1, fa, Sa, method, dfl, fmin, fmax) -> BandMoments:
+    """Moments for records too long for the banded line kernel (module docstring, 'long records')."""
+    N, step = settings.nperseg, settings.step
+    E = N * float(np.sum(settings.window_array() ** 2))
+    c = 2 / (E * K)
+    P = _LAG_PERIOD
+    while True:
+        f, h, W, idx, B, npairs = _lag_geometry(settings, j0, j1, P, fmin, fmax)
+        lam = _analytic_at(fa, Sa, f) * h / 2
+        g = (lam[:, None, None] * W[:, :, None] * np.conj(W[:, None, :])).ravel()
+        F = (np.bincount(idx, weights=g.real, minlength=npairs * P)
+             + 1j * np.bincount(idx, weights=g.imag, minlength=npairs * P)).reshape(npairs, P)
+        v = np.sum(np.abs(np.fft.fft(F, axis=1)) ** 2, axis=0)  # sum_{j,j'} |C_m(j, j')|^2, m = 0 .. P-1 (mod P)
+        M = min(K - 1, P // 2 - math.ceil(N / step) - 1)
+        m = np.arange(1, M + 1)
+        total = K * v[0] + 2 * float(np.sum((K - m) * v[1:M + 1]))
+        if M == K - 1 or (K - M) * v[M] <= 1e-7 * total or P >= _LAG_PERIOD_MAX:
+            break
+        P *= 2
+    var_g = c**2 * total
+    if dfl is None:  # continuous Gaussian spectrum
+        mu = float(np.sum(lam * 2 * B))
+        var = var_g
+    else:
+        k = np.arange(max(1, math.ceil(max(fmin, f[0]) / dfl)), math.floor(min(fmax, f[-1]) / dfl) + 1)
+        fl = k * dfl
+        e = _analytic_at(fa, Sa, fl) * dfl * _band_kernel_at(settings, j0, j1, fl)
+        mu = float(np.sum(e))
+        var = var_g if method == "gaussian" else var_g - float(np.dot(e, e))
     dof = 2 * mu**2 / var if var > 0 else math.inf
     return BandMoments(mean=mu, var=var, dof=dof)
 
@@ -681,7 +842,7 @@ def _mc_ratio_quantiles(settings, n_samples, spans, pana, f_ana, psd_ana, *, met
 def compare_channel(est: SpectralEstimate, f_ana, psd_ana, *, bands, confidence: float = 0.99,
                     method: str = "gaussian", rng=None, line_spacing_hz: float | None = None,
                     min_pass_rate: float = 1.0, f_range=None, channel: str = "", line_band_hz=None,
-                    interval: str = "exact", n_mc: int = 2000) -> ChannelComparison:
+                    interval: str = "exact", n_mc: int = 2000, unresolved: str = "raise") -> ChannelComparison:
     """Compare one channel's Welch estimate with its analytic PSD, band by band.
 
     Parameters
@@ -718,6 +879,10 @@ def compare_channel(est: SpectralEstimate, f_ana, psd_ana, *, bands, confidence:
         quantiles over ``n_mc`` synthetic logs (needs ``line_spacing_hz`` and ``rng``).
     n_mc : int
         Monte-Carlo replicates (use >= 20 / (1 - confidence)).
+    unresolved : {"raise", "skip"}
+        A band that holds no Welch bin: raise (default; choose a longer
+        ``nperseg``), or leave it out of the comparison and list it in
+        ``skipped_bands``.
 
     Returns
     -------
@@ -740,6 +905,19 @@ def compare_channel(est: SpectralEstimate, f_ana, psd_ana, *, bands, confidence:
         f_range = (min(b.f1 for b in blist), max(b.f2 for b in blist))
     s, n = est.settings, est.n_samples
     df = s.df
+    if unresolved not in ("raise", "skip"):
+        raise ModelInputError("unresolved", unresolved, "'raise' or 'skip'")
+    skipped = []
+    if unresolved == "skip":
+        kept = []
+        for b in blist:
+            j_lo = math.ceil(b.f1 / df * (1 - 1e-12))
+            j_hi = math.ceil(b.f2 / df * (1 - 1e-12)) - 1
+            (kept if j_hi >= j_lo else skipped).append(b)
+        if not kept:
+            raise ModelInputError("bands", [b.label for b in blist], f"at least one band holding a Welch bin "
+                                                                     f"(df = {df:.4g} Hz): use a longer nperseg")
+        blist = kept
     spans = tuple(band_bins(s, b) for b in
                   [*blist, Band(fc=math.sqrt(f_range[0] * f_range[1]), f1=float(f_range[0]), f2=float(f_range[1]))])
     if interval == "montecarlo":
@@ -783,14 +961,14 @@ def compare_channel(est: SpectralEstimate, f_ana, psd_ana, *, bands, confidence:
         rms_ratio=math.sqrt(rng_[3]), rms_ratio_ci=(math.sqrt(rng_[4]), math.sqrt(rng_[5])),
         log_spectral_distance_db=lsd, passed=bool(pass_rate >= float(min_pass_rate) - 1e-12), method=method,
         confidence=float(confidence), f_range=(rng_[8], rng_[9]), min_pass_rate=float(min_pass_rate),
-        rms_passed=bool(rng_[6]))
+        rms_passed=bool(rng_[6]), skipped_bands=tuple(skipped))
 
 
 def compare_log(signals: Mapping, fs: float, analytic, *, f_range=(1.0, 80.0), confidence: float = 0.99,
                 method: str = "gaussian", settings: WelchSettings | None = None, bands="third_octave",
                 mode: str = "fixed", line_spacing_hz: float | None = None, line_band_hz=None,
                 min_pass_rate: float = 1.0, discard_s: float = 0.0, interval: str = "exact", rng=None,
-                n_mc: int = 2000) -> Comparison:
+                n_mc: int = 2000, unresolved: str = "raise") -> Comparison:
     """Compare every channel of a log with its analytic PSD.
 
     Parameters
@@ -828,6 +1006,8 @@ def compare_log(signals: Mapping, fs: float, analytic, *, f_range=(1.0, 80.0), c
         For ``interval="montecarlo"``.
     n_mc : int
         Monte-Carlo replicates.
+    unresolved : {"raise", "skip"}
+        Bands holding no Welch bin (:func:`compare_channel`).
 
     Returns
     -------
@@ -852,7 +1032,8 @@ def compare_log(signals: Mapping, fs: float, analytic, *, f_range=(1.0, 80.0), c
         fa, Sa = _analytic_for(analytic, ch, fq)
         out[ch] = compare_channel(est, fa, Sa, bands=blist, confidence=confidence, method=method, rng=gen,
                                   line_spacing_hz=line_spacing_hz, min_pass_rate=min_pass_rate, f_range=f_range,
-                                  channel=ch, line_band_hz=line_band_hz, interval=interval, n_mc=n_mc)
+                                  channel=ch, line_band_hz=line_band_hz, interval=interval, n_mc=n_mc,
+                                  unresolved=unresolved)
     return Comparison(mode=str(mode), channels=out, confidence=float(confidence), method=method,
                       f_range=(float(f_range[0]), float(f_range[1])), passed=all(c.passed for c in out.values()),
                       settings=settings)

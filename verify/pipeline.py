@@ -140,8 +140,8 @@ def compare_logs(logs: dict, system: System, speed: float, *, f_range=(1.0, 80.0
         ``modes`` (per-mode results as in ``summary.json``), ``spectra`` (arrays
         for ``spectra.npz``), ``moving_vs_fixed``, ``timings``.
     """
-    from .bands import band_power_estimate, third_octave_bands
-    from .compare import compare_channel
+    from .bands import third_octave_bands
+    from .compare import analysis_frequencies, compare_channel
     from .welch import settings_for, welch
 
     t0 = time.perf_counter()
@@ -151,27 +151,39 @@ def compare_logs(logs: dict, system: System, speed: float, *, f_range=(1.0, 80.0
     spectra: dict[str, np.ndarray] = {"analytic_f": res.f}
     modes: dict = {}
     estimates: dict = {}
-    bands = third_octave_bands(*f_range)
+    # bands whose centres lie in the range: 1-80 Hz gives the 1 Hz ... 80 Hz bands
+    bands = third_octave_bands(*f_range, rule="centres")
     rng = np.random.default_rng(rng_seed)
     for mode, log in logs.items():
         md = log.metadata
         fs = 1e9 / log.signal(log.channels[0]).dt_ns
         n = log.signal(log.channels[0]).values.size
-        settings = settings_for(fs, f_range[0], n_samples=n)
+        # >= 8 bins below the lowest frequency of interest, unless that leaves fewer than 8 segments
+        settings = settings_for(fs, f_range[0], bins_below_f_low=8, n_samples=n)
         spacing = float(md["line_spacing_hz"]) if "line_spacing_hz" in md else None
+        line_band = None
+        if "synthesis_band_rad_per_m" in md:
+            W1, W2 = (float(w) for w in md["synthesis_band_rad_per_m"].split(","))
+            v_log = float(md.get("speed_mps", speed))
+            line_band = (v_log * W1 / (2 * np.pi), v_log * W2 / (2 * np.pi))
+        f_lines = analysis_frequencies(settings, (bands[0].f1, bands[-1].f2), line_spacing_hz=spacing,
+                                       line_band_hz=line_band)
+        res_lines = solve(system_fe, speed=speed, f=f_lines)  # the analytic PSD at the synthesis lines
         chans: dict = {}
         ests = {}
         for name in log.channels:
             x = log.signal(name).values
             tw = time.perf_counter()
             est = welch(x, settings)
+            welch_dof, welch_nseg = est.dof, est.n_segments
             timings["welch"] += time.perf_counter() - tw
-            ests[name] = est
             tc = time.perf_counter()
+            cmp_ = compare_channel(est, f_lines, res_lines.psd(name), bands=bands, confidence=confidence, method=method,
+                                   rng=rng, line_spacing_hz=spacing, line_band_hz=line_band, unresolved="skip",
+                                   f_range=f_range, channel=name)
             psd_ana = res.psd(name)
-            cmp_ = compare_channel(est, res.f, psd_ana, bands=bands, confidence=confidence, method=method,
-                                   rng=rng, line_spacing_hz=spacing)
             timings["compare"] += time.perf_counter() - tc
+            ests[name] = cmp_
             n_fail = sum(1 for b in cmp_.bands if not b.passed)
             k = allowed_failures(len(cmp_.bands), confidence)
             chans[name] = {
@@ -196,7 +208,7 @@ def compare_logs(logs: dict, system: System, speed: float, *, f_range=(1.0, 80.0
             "mcap": Path(log.path).name, "partial": bool(log.partial), "fs_hz": fs, "duration_s": n / fs,
             "welch": {"window": settings.window, "nperseg": int(settings.nperseg), "noverlap": int(settings.noverlap),
                       "detrend": settings.detrend, "discard_s": float(settings.discard_s),
-                      "dof": float(next(iter(ests.values())).dof), "n_segments": int(next(iter(ests.values())).n_segments)},
+                      "dof": float(welch_dof), "n_segments": int(welch_nseg)},
             "confidence": confidence, "bands": "third_octave", "f_range_hz": list(f_range), "method": method,
             "channel_false_alarm": CHANNEL_FALSE_ALARM,
             "passed": all(c["passed"] for c in chans.values()), "channels": chans, "transfer": transfer,
@@ -205,19 +217,24 @@ def compare_logs(logs: dict, system: System, speed: float, *, f_range=(1.0, 80.0
     if "fixed" in estimates and "moving" in estimates:
         alpha = 1 - confidence
         for name in estimates["moving"]:
-            if name not in estimates["fixed"]:
+            if name not in estimates["fixed"] or name.startswith("irregularity"):
                 continue
-            em, ef = estimates["moving"][name], estimates["fixed"][name]
+            bm = {round(b.band.fc, 6): b for b in estimates["moving"][name].bands}
+            bf = {round(b.band.fc, 6): b for b in estimates["fixed"][name].bands}
             rows = []
-            for b in bands:
-                pm, dm = band_power_estimate(em, b)
-                pf, df_ = band_power_estimate(ef, b)
-                r = pm / pf if pf > 0 else math.inf
-                # ratio of two independent chi-square estimates: F distribution
+            for fc in sorted(set(bm) & set(bf)):
+                pm, dm = bm[fc].power_est, bm[fc].dof
+                pf, df_ = bf[fc].power_est, bf[fc].dof
+                if not (pf > 0 and pm > 0):
+                    continue
+                r = pm / pf
+                # ratio of two independent (scaled) chi-square estimates: F distribution
                 lo = r / stats.f.ppf(1 - alpha / 2, dm, df_)
                 hi = r / stats.f.ppf(alpha / 2, dm, df_)
-                rows.append({"fc": float(b.fc), "ratio_moving_over_fixed": float(r), "ci_lo": float(lo), "ci_hi": float(hi),
-                             "significant": bool(lo > 1 or hi < 1)})
+                rows.append({"fc": float(bf[fc].band.fc), "ratio_moving_over_fixed": float(r), "ci_lo": float(lo),
+                             "ci_hi": float(hi), "significant": bool(lo > 1 or hi < 1)})
+            if not rows:
+                continue
             db = [10 * math.log10(x["ratio_moving_over_fixed"]) for x in rows]
             i = int(np.argmax(np.abs(db)))
             sig = [x for x in rows if x["significant"]]
@@ -280,8 +297,13 @@ def transfer_check(log, system_fe: System, *, f_range=(1.0, 80.0), nperseg: int 
     fs = 1e9 / sig_x.dt_ns
     x = sig_x.values
     v = float(log.metadata["speed_mps"])
-    st = WelchSettings(fs=fs, nperseg=min(nperseg, x.size), noverlap=min(nperseg, x.size) // 2)
     wheel_x = system_fe.vehicle.wheel_x
+    max_shift = int(round(max(wheel_x) / v * fs)) + 1
+    usable = x.size - max_shift
+    if usable < 256:
+        return {}
+    nps = min(nperseg, 2 ** int(math.floor(math.log2(usable / 2))))  # at least ~3 half-overlapping segments
+    st = WelchSettings(fs=fs, nperseg=nps, noverlap=nps // 2)
     f_all = np.fft.rfftfreq(st.nperseg, 1 / fs)
     fm = f_all[(f_all >= f_range[0]) & (f_all <= f_range[1])]
     res = solve(system_fe, speed=v, f=fm)

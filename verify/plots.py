@@ -19,8 +19,12 @@ so it works headless and leaves a user's interactive backend alone.
 - :func:`figure_png`: PNG bytes of a figure (the figure is closed).
 - :func:`axis_scales`: which axes are logarithmic for a channel.
 
-Tick labels and units are plain text (``(m/s²)²/Hz``), not mathtext, which
-keeps a figure at a few tens of milliseconds.
+Speed (the report draws ~30 figures within its ~2 s budget): tick labels
+and units are plain text (``(m/s²)²/Hz``), never mathtext; legends are
+drawn as coloured key texts above the axes; a report reuses one figure
+per kind of plot (:func:`reset_axes`), and :class:`PngRenderer` redraws
+only the data when the frame (limits, ticks, labels) is unchanged, which
+is why the PSD and band-ratio limits are snapped to a coarse grid.
 """
 
 from __future__ import annotations
@@ -120,7 +124,7 @@ def _psd_label(channel: str) -> str:
 
 
 def _plain(x, _pos=None) -> str:
-    """Tick label without mathtext: 1, 2.5, 10, 1e-05."""
+    """Tick label without mathtext: 1, 2.5, 10, 1e-5."""
     if x == 0:
         return "0"
     ax = abs(x)

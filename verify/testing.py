@@ -88,7 +88,7 @@ def assert_psd_agrees(estimate: SpectralEstimate, analytic, *, bands=None, f_ran
         name = f"{channel}: " if channel else ""
         msg = (f"{name}PSD disagrees with the analytic spectrum in {len(failed)} of {len(res.bands)} bands "
                f"(pass rate {res.pass_rate:.3f} < {min_pass_rate:.3f}; method {method}, "
-               f"{100 * confidence:g} % intervals of the true/analytic band-power ratio):\n"
+               f"{100 * confidence:.8g} % intervals of the true/analytic band-power ratio):\n"
                + format_band_table(failed)
                + f"\nRMS ratio {res.rms_ratio:.4f} [{res.rms_ratio_ci[0]:.4f}, {res.rms_ratio_ci[1]:.4f}] over "
                  f"{res.f_range[0]:.3g}-{res.f_range[1]:.3g} Hz; log-spectral distance "

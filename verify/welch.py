@@ -63,6 +63,7 @@ __all__ = [
     "CoherenceEstimate",
     "settings_for",
     "n_segments",
+    "n_segments_for",
     "equivalent_dof",
     "enbw_bins",
     "welch_covariance",
@@ -555,6 +556,11 @@ class SpectralEstimate:
         return self.settings.df
 
     @property
+    def csd(self) -> np.ndarray:
+        """The spectral density under its cross-spectrum name (same array as :attr:`psd`), shape (..., nf)."""
+        return self.psd
+
+    @property
     def dof_bins(self) -> np.ndarray:
         """Equivalent dof per bin, shape (nf,): ``dof`` inside, ``dof/2`` at DC and (N even) Nyquist."""
         d = np.full(self.f.shape, float(self.dof))
@@ -713,7 +719,7 @@ def cross_spectrum(x, y, settings: WelchSettings) -> SpectralEstimate:
         Complex ``psd`` [unit_x unit_y / Hz]; ``dof`` is that of the auto-spectra.
     """
     a = _prepare(x, settings, "x")
-    b = _prepare(y, settings, "y")
+    b = a if y is x else _prepare(y, settings, "y")
     if a.shape != b.shape:
         raise ModelInputError("y", f"shape {b.shape}", f"the shape of x, {a.shape}")
     f, P, n, K = _csd_core(a, b, settings)
