@@ -513,5 +513,11 @@ class MovingContactTwin:
             return True
 
         del rows
-        _solve(mbs, s, n_steps, pre, post, reuse_pattern=True)
+        # the per-step contact matrix is a new MatrixContainer by design; Exudyn's warning
+        # about per-step allocations would only alarm the user
+        exu.SuppressWarnings(True)
+        try:
+            _solve(mbs, s, n_steps, pre, post, reuse_pattern=True)
+        finally:
+            exu.SuppressWarnings(False)
         flush()

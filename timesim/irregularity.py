@@ -198,6 +198,10 @@ class Profile:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "band", (float(self.band[0]), float(self.band[1])))
+        # derivative grids and Taylor term counts, computed once: evaluating block after block
+        # of a long run must not redo an FFT of the whole profile each time
+        object.__setattr__(self, "_grids", {})
+        object.__setattr__(self, "_nterms", {})
 
     # ----------------------------------------------------------------- derived quantities
     @property
@@ -334,14 +338,26 @@ class Profile:
                 return P
         return _TAYLOR_MAX_TERMS
 
+    def _grid(self, s: int) -> np.ndarray:
+        """``dx^s r^(s)`` on the grid (cached)."""
+        g = self._grids.get(s)
+        if g is None:
+            g = sfft.irfft(self._spectrum_array(s), n=self.n)
+            g.setflags(write=False)
+            self._grids[s] = g
+        return g
+
     def _taylor(self, idx: np.ndarray, f: np.ndarray, orders: tuple[int, ...]) -> list[np.ndarray]:
         fmax = float(np.max(np.abs(f)))
-        nterms = {q: self._taylor_terms(q, fmax) for q in orders}
+        fkey = 0.5 if fmax <= 0.5 else fmax  # offsets to the nearest grid point are <= 1/2: one bound serves
+        nterms = {}
+        for q in orders:
+            if (q, fkey) not in self._nterms:
+                self._nterms[(q, fkey)] = self._taylor_terms(q, fkey)
+            nterms[q] = self._nterms[(q, fkey)]
         smax = max(q + nterms[q] - 1 for q in orders)
         # G[s] = dx^s r^(s) on the grid, s = 0 .. smax (exact: the lines' multipliers (i Omega dx)^s)
-        G = np.empty((smax + 1, self.n))
-        for s in range(smax + 1):
-            G[s] = sfft.irfft(self._spectrum_array(s), n=self.n)
+        G = [self._grid(s) for s in range(smax + 1)]
         out = [np.empty(idx.size) for _ in orders]
         for a in range(0, idx.size, _TAYLOR_BLOCK):
             ii = idx[a:a + _TAYLOR_BLOCK]

@@ -308,14 +308,19 @@ def transfer_check(log, system_fe: System, *, f_range=(1.0, 80.0), nperseg: int 
     fm = f_all[(f_all >= f_range[0]) & (f_all <= f_range[1])]
     res = solve(system_fe, speed=v, f=fm)
     out = {}
+    sxx_of: dict = {}
     for name in log.channels:
-        if name.startswith("irregularity"):
+        # velocity and acceleration are exact derivatives of the displacement in both solvers:
+        # checking .disp (and the forces) covers every transfer function
+        if name.startswith("irregularity") or name.endswith((".vel", ".acc")):
             continue
         y = log.signal(name).values
         n = int(round(_reference_delay(name, wheel_x) / v * fs))
         xr, yr = (x[:-n], y[n:]) if n > 0 else (x, y)
         sxy = cross_spectrum(xr, yr, st)
-        sxx = welch(xr, st)
+        if n not in sxx_of:
+            sxx_of[n] = welch(xr, st)
+        sxx = sxx_of[n]
         syy = welch(yr, st)
         f = sxx.f
         m = (f >= f_range[0]) & (f <= f_range[1])

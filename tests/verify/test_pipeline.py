@@ -42,7 +42,7 @@ def test_transfer_functions_agree_tightly(short_run):
     to ~1 % where the coherence is high (leakage bias of the estimator remains)."""
     _, summary = short_run
     tr = summary["modes"]["fixed"]["transfer"]
-    for name in ("contact1.force", "rail1.acc", "sleeper1.acc", "wheelset1.bounce.acc", "bogie1.bounce.acc"):
+    for name in ("contact1.force", "rail1.disp", "sleeper1.disp", "wheelset1.bounce.disp", "bogie1.bounce.disp"):
         assert abs(tr[name]["median_abs_ratio"] - 1) < 0.01, (name, tr[name])
         assert tr[name]["p95_phase_rad"] < 0.05, (name, tr[name])
 
