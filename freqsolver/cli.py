@@ -291,17 +291,7 @@ def main(argv=None) -> int:
         Exit code: 0 success, 1 a file could not be written, 2 bad input
         (including argparse's own usage errors; ``--help`` returns 0).
     """
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, --version and usage errors: argparse has printed already
-        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-    try:
-        return _COMMANDS[args.command](args)
-    except ModelInputError as exc:
-        hint = f" (option {_OPTION_OF[exc.field]})" if exc.field in _OPTION_OF else ""
-        print(f"{PROG}: error: {exc}{hint}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"{PROG}: error: cannot write output: {exc}", file=sys.stderr)
-        return 1
+    from .cliutil import run_cli
+
+    return run_cli(build_parser(), _COMMANDS, PROG, argv,
+                   hint=lambda exc: f" (option {_OPTION_OF[exc.field]})" if exc.field in _OPTION_OF else "")

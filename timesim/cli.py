@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 
 from freqsolver.cli import parse_sets
+from freqsolver.cliutil import HelpFormatter as _Formatter
+from freqsolver.cliutil import run_cli
 from freqsolver.errors import ModelInputError
 from freqsolver.params import load_system
 
@@ -24,10 +26,6 @@ Units: SI everywhere except --speed-kmh. The log holds every channel of the
 project vocabulary (see `freqsolver channels`) that exists in the mode, as
 topics signals/<channel>; docs/mcap-format.md describes the file.
 """
-
-
-class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    pass
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -144,28 +142,9 @@ def main(argv=None) -> int:
     int
         0 success, 1 a file could not be read or written, 2 bad input.
     """
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-    try:
-        return _COMMANDS[args.command](args)
-    except ModelInputError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    except FileExistsError as exc:
-        print(f"{PROG}: error: {exc} (a partial file from an earlier run: recover or delete it)", file=sys.stderr)
-        return 2
-    except FileNotFoundError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:  # format errors from the log reader (LogFormatError is a ValueError)
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 1
+    # a missing or corrupt log (LogFormatError is a ValueError) is bad input, exit 2
+    return run_cli(build_parser(), _COMMANDS, PROG, argv,
+                   input_errors=(FileNotFoundError, FileExistsError, ValueError))
 
 
 if __name__ == "__main__":  # pragma: no cover

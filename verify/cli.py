@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 
 from freqsolver.cli import parse_sets
+from freqsolver.cliutil import HelpFormatter as _Formatter
+from freqsolver.cliutil import run_cli
 from freqsolver.errors import ModelInputError
 from freqsolver.params import load_system
 
@@ -27,10 +29,6 @@ _EPILOG = """examples:
 Exit codes: 0 success (and fixed-mode validation passed), 1 validation or
 regression failed, 2 bad input.
 """
-
-
-class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    pass
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -228,25 +226,8 @@ def main(argv=None) -> int:
     int
         0 success, 1 validation/regression failed or a file could not be written, 2 bad input.
     """
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-    try:
-        return _COMMANDS[args.command](args)
-    except ModelInputError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    except (FileNotFoundError, FileExistsError) as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:  # unreadable or corrupt logs (LogFormatError)
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 1
+    return run_cli(build_parser(), _COMMANDS, PROG, argv,
+                   input_errors=(FileNotFoundError, FileExistsError, ValueError))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,59 @@
+"""What the three command lines (freqsolver, timesim, verify) share: help formatting and
+the error contract (exit 2 with the field, the value and what is allowed; never a traceback)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable, Mapping
+
+from .errors import ModelInputError
+
+__all__ = ["HelpFormatter", "run_cli"]
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Keep the description's and epilog's line breaks and show every default."""
+
+
+def run_cli(parser: argparse.ArgumentParser, commands: Mapping[str, Callable], prog: str, argv=None, *,
+            input_errors: tuple = (), hint: Callable | None = None) -> int:
+    """Parse, dispatch to ``commands[args.command]`` and map errors to exit codes.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        With a required ``command`` sub-parser.
+    commands : mapping of str to callable
+        Command name -> ``fn(args) -> int``.
+    prog : str
+        Program name for the messages.
+    argv : list of str, optional
+        Arguments without the program name; default ``sys.argv[1:]``.
+    input_errors : tuple of exception types
+        Further exceptions that mean bad input (exit 2), e.g. a missing or corrupt file.
+    hint : callable, optional
+        ``hint(exc) -> str`` appended to a :class:`ModelInputError` message (e.g. the CLI option).
+
+    Returns
+    -------
+    int
+        The command's code; 2 for bad input (argparse's usage errors included; ``--help`` gives 0);
+        1 for other operating-system errors (a file that cannot be written).
+    """
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help and usage errors: argparse has printed already
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    try:
+        return commands[args.command](args)
+    except ModelInputError as exc:
+        print(f"{prog}: error: {exc}{hint(exc) if hint else ''}", file=sys.stderr)
+        return 2
+    except input_errors as exc:
+        extra = " (a partial file from an earlier run: recover or delete it)" if isinstance(exc, FileExistsError) else ""
+        print(f"{prog}: error: {exc}{extra}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
