@@ -515,9 +515,13 @@ class MovingContactTwin:
         del rows
         # the per-step contact matrix is a new MatrixContainer by design; Exudyn's warning
         # about per-step allocations would only alarm the user
+        # (SuppressWarnings does not cover that message: console output is off during the solve;
+        # failures still raise, see _solve)
         exu.SuppressWarnings(True)
+        exu.SetWriteToConsole(False)
         try:
             _solve(mbs, s, n_steps, pre, post, reuse_pattern=True)
         finally:
+            exu.SetWriteToConsole(True)
             exu.SuppressWarnings(False)
         flush()
