@@ -53,7 +53,8 @@ def post_process(log_path: Path, out: Path) -> dict[str, float]:
         target.write_bytes(log_path.read_bytes())
     finish(out, system, float(log.metadata["speed_mps"]), 1, "random_phase", cmp, {}, rrd=True, timings=timings,
            logs={"fixed": log})
-    t.update({k: timings[k] for k in ("freqsolver", "welch", "compare", "transfer", "report", "rrd") if k in timings})
+    t.update({k: timings[k] for k in ("freqsolver", "welch", "compare", "transfer", "write", "report", "rrd")
+              if k in timings})
     t["total"] = sum(t.values())
     return t
 
@@ -71,15 +72,22 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             log = make_log(tmp / "fixed.mcap")
             print(f"made a 60 s fixed-mode log in {time.perf_counter() - t0:.1f} s")
-        reps = 1 if args.quick else 3
+        reps = 1 if args.quick else 4
         rows = [post_process(log, tmp / f"out{i}") for i in range(reps)]
         keys = rows[0].keys()
-        med = {k: float(np.median([r[k] for r in rows])) for k in keys}
-        print(f"post-processing of a 60 s, 2 kHz, all-channel log (median of {reps}):")
+        # the first run in a process pays the imports (matplotlib, rerun) and builds the
+        # comparison kernels; a command-line `verify compare` is always such a cold run
+        print("post-processing of a 60 s, 2 kHz, all-channel log:")
+        warm = rows[1:]
+        print(f"  {'stage':10s} {'cold':>8s}" + (f" {'warm (median of ' + str(len(warm)) + ')':>22s}" if warm else ""))
         for k in keys:
-            print(f"  {k:10s} {med[k]:7.3f} s")
-        flag = "PASS" if med["total"] <= TARGET_POST else f"MISS (x{med['total'] / TARGET_POST:.2f})"
-        print(f"  target <= {TARGET_POST} s: {flag}")
+            line = f"  {k:10s} {rows[0][k]:7.3f} s"
+            if warm:
+                line += f" {float(np.median([r[k] for r in warm])):21.3f} s"
+            print(line)
+        cold = rows[0]["total"]
+        flag = "PASS" if cold <= TARGET_POST else f"MISS (x{cold / TARGET_POST:.2f})"
+        print(f"  target <= {TARGET_POST} s (cold run): {flag}")
         if args.full:
             from verify.pipeline import VerifyConfig, run_verification
 

@@ -346,7 +346,7 @@ def _atomic_write(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def write_outputs(out_dir: Path, summary: dict, spectra: dict) -> None:
+def write_outputs(out_dir: Path, summary: dict, spectra: dict | None) -> None:
     """Write ``summary.json`` and ``spectra.npz`` atomically.
 
     Parameters
@@ -355,16 +355,18 @@ def write_outputs(out_dir: Path, summary: dict, spectra: dict) -> None:
         Results folder.
     summary : dict
         JSON-serialisable summary (schema ``railvib-verify/1``).
-    spectra : dict of str to ndarray
-        Arrays for ``spectra.npz``.
+    spectra : dict of str to ndarray, or None
+        Arrays for ``spectra.npz`` (None: leave the file as it is). Stored
+        uncompressed: float64 spectra barely compress (3 %) and zlib cost 1.1 s.
     """
     import io
 
     out_dir.mkdir(parents=True, exist_ok=True)
     _atomic_write(out_dir / "summary.json", json.dumps(summary, indent=1, allow_nan=True).encode())
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **spectra)
-    _atomic_write(out_dir / "spectra.npz", buf.getvalue())
+    if spectra is not None:
+        buf = io.BytesIO()
+        np.savez(buf, **spectra)
+        _atomic_write(out_dir / "spectra.npz", buf.getvalue())
 
 
 def _versions() -> dict:
@@ -422,7 +424,9 @@ def finish(out_dir: Path, system: System, speed: float, seed, method: str, cmp: 
         "synthesis": method, "timings_s": timings, "modes": modes, "moving_vs_fixed": cmp["moving_vs_fixed"],
         "paper": paper, "exit": {"fixed_passed": bool(modes.get("fixed", {}).get("passed", True))},
     }
+    t = time.perf_counter()
     write_outputs(out_dir, summary, cmp["spectra"])
+    timings["write"] = time.perf_counter() - t
     t = time.perf_counter()
     from .report import build_report, psd_images
 
@@ -439,7 +443,7 @@ def finish(out_dir: Path, system: System, speed: float, seed, method: str, cmp: 
                         texts={"summary": summary_text(summary)})
         timings["rrd"] = time.perf_counter() - t
     summary["timings_s"] = timings
-    write_outputs(out_dir, summary, cmp["spectra"])
+    write_outputs(out_dir, summary, None)  # only the timings changed
     return summary
 
 
