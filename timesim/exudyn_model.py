@@ -314,6 +314,8 @@ def _dummy_jacobian(mbs, t, item, q, q_t, fODE2, fODE2_t):
 
 
 _TINY = np.array([[0, 0, 1e-300]])  # triplets must not be zero
+_ROWS5 = np.repeat(np.arange(5), 5)  # (row, col) pattern of a 5 x 5 block, row-major
+_COLS5 = np.tile(np.arange(5), 5)
 
 
 class MovingContactTwin:
@@ -379,36 +381,37 @@ class MovingContactTwin:
         self._idx = np.zeros((nw, 5), dtype=int)
         self._idx[:, 4] = self.wheel_dofs
         self._d = -np.ones((nw, 5))
+        self._trip = np.empty((nw * 25, 3))
+        self._F = np.zeros(self._nc)
+        self._F_last = np.zeros(0, dtype=int)
         empty = exu.MatrixContainer()
         empty.SetWithSparseMatrix(np.zeros((0, 3)), self._nc, self._nc, useDenseMatrix=False)
         Kc, Fc = self._contact_matrices(0.0, np.zeros(len(self.wheel_dofs)))
         self._obj_c = mbs.AddObject(ObjectGenericODE2(nodeNumbers=self._nodes[:2], massMatrix=empty, dampingMatrix=empty,
-                                                      stiffnessMatrix=Kc, forceVector=list(Fc),
+                                                      stiffnessMatrix=Kc, forceVector=list(Fc.copy()),
                                                       jacobianUserFunction=_dummy_jacobian))
 
     def _contact_matrices(self, t: float, r: np.ndarray):
         dofs, g, _, _ = self.contact(t)
-        nw = dofs.shape[0]
         idx = self._idx
         idx[:, :4] = dofs
         d = self._d
         d[:, :4] = g
-        blk = self.kh * (d[:, :, None] * d[:, None, :])  # (nw, 5, 5)
-        nz = blk != 0.0  # triplets must not hold zeros (a wheel exactly on a node)
-        trip = np.column_stack([self._rows_of(idx)[nz], self._cols_of(idx)[nz], blk[nz]])
+        # a shape function that is exactly 0 (wheel on a node) would give a zero triplet,
+        # which Exudyn rejects; 1e-300 instead changes nothing physically
+        dd = np.where(d == 0.0, 1e-300, d)
+        trip = self._trip
+        trip[:, 0] = idx[:, _ROWS5].ravel()
+        trip[:, 1] = idx[:, _COLS5].ravel()
+        trip[:, 2] = (self.kh * (dd[:, :, None] * dd[:, None, :])).ravel()
         Kc = exu.MatrixContainer()
         Kc.SetWithSparseMatrix(trip, self._nc, self._nc, useDenseMatrix=False)
-        F = np.zeros(self._nc)
-        np.add.at(F, idx.ravel(), (-self.kh * r[:, None] * d).ravel())  # the bump pushes wheel up, rail down
+        F = self._F
+        F[self._F_last] = 0.0
+        flat = idx.ravel()
+        F[flat] = (-self.kh * r[:, None] * d).ravel()  # the bump pushes the wheel up and the rail down
+        self._F_last = flat.copy()  # wheels are metres apart: no coordinate appears twice
         return Kc, F
-
-    @staticmethod
-    def _rows_of(idx):
-        return np.broadcast_to(idx[:, :, None], idx.shape + (idx.shape[1],))
-
-    @staticmethod
-    def _cols_of(idx):
-        return np.broadcast_to(idx[:, None, :], (idx.shape[0], idx.shape[1], idx.shape[1]))
 
     def run(self, n_steps: int, inputs: Callable, on_block: Callable, *, block: int = 1000,
             record_from: int = 1, record_every: int = 1) -> None:

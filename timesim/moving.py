@@ -107,8 +107,6 @@ class MovingModel:
         self._X0 = X0
         self._X0f = [float(x) for x in X0]
         self._geo_t = None
-        self._geo_dofs = np.zeros((NW, 4), dtype=int)
-        self._geo_g = tuple(np.zeros((NW, 4)) for _ in range(3))
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -134,9 +132,8 @@ class MovingModel:
             return self._geo
         m = self.track
         h, ne_tot, nn, r0 = m.h, m.n_bays * m.ne, m.n_nodes, m.slices["rail"].start
-        dofs = self._geo_dofs
-        g, g1, g2 = self._geo_g
-        for j in range(NW):  # plain floats: four wheels are too few for numpy to pay off
+        D, G0, G1, G2 = [], [], [], []
+        for j in range(NW):  # plain floats and lists: four wheels are too few for numpy to pay off
             s = ((self._X0f[j] + self.speed * t - m.x_first) / h) % ne_tot
             e = int(s + 1e-12) % ne_tot
             x = min(max(s - e, 0.0), 1.0)
@@ -144,10 +141,12 @@ class MovingModel:
             x3 = x2 * x
             d0 = r0 + 2 * e
             d1 = r0 + 2 * ((e + 1) % nn)
-            dofs[j] = (d0, d0 + 1, d1, d1 + 1)
-            g[j] = (1 - 3 * x2 + 2 * x3, h * (x - 2 * x2 + x3), 3 * x2 - 2 * x3, h * (x3 - x2))
-            g1[j] = ((-6 * x + 6 * x2) / h, 1 - 4 * x + 3 * x2, (6 * x - 6 * x2) / h, 3 * x2 - 2 * x)
-            g2[j] = ((-6 + 12 * x) / (h * h), (-4 + 6 * x) / h, (6 - 12 * x) / (h * h), (-2 + 6 * x) / h)
+            D.append((d0, d0 + 1, d1, d1 + 1))
+            G0.append((1 - 3 * x2 + 2 * x3, h * (x - 2 * x2 + x3), 3 * x2 - 2 * x3, h * (x3 - x2)))
+            G1.append(((-6 * x + 6 * x2) / h, 1 - 4 * x + 3 * x2, (6 * x - 6 * x2) / h, 3 * x2 - 2 * x))
+            G2.append(((-6 + 12 * x) / (h * h), (-4 + 6 * x) / h, (6 - 12 * x) / (h * h), (-2 + 6 * x) / h))
+        dofs = np.array(D)
+        g, g1, g2 = np.array(G0), np.array(G1), np.array(G2)
         self._geo_t = t
         self._geo = (dofs, g, g1, g2)
         return self._geo
