@@ -520,11 +520,11 @@ class MovingContactTwin:
         # about per-step allocations would only alarm the user
         # (SuppressWarnings does not cover that message: console output is off during the solve;
         # failures still raise, see _solve)
-        exu.SuppressWarnings(True)
-        exu.SetWriteToConsole(False)
+        cfg = exu.config
+        old = (cfg.suppressWarnings, cfg.printToConsole)
+        cfg.suppressWarnings, cfg.printToConsole = True, False
         try:
             _solve(mbs, s, n_steps, pre, post, reuse_pattern=True)
         finally:
-            exu.SetWriteToConsole(True)
-            exu.SuppressWarnings(False)
+            cfg.suppressWarnings, cfg.printToConsole = old
         flush()
