@@ -12,8 +12,15 @@ from .errors import ModelInputError
 __all__ = ["HelpFormatter", "run_cli"]
 
 
-class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """Keep the description's and epilog's line breaks and show every default."""
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keep the description's and epilog's line breaks; append a default that the help
+    text does not state already (none for flags and options without a default)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, [], argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return text + " (default: %(default)s)"
 
 
 def run_cli(parser: argparse.ArgumentParser, commands: Mapping[str, Callable], prog: str, argv=None, *,
