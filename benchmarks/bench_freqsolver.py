@@ -115,12 +115,19 @@ def main(argv: list[str] | None = None) -> int:
           f"numpy {np.__version__}, {os.cpu_count()} CPUs, {platform.machine()}")
     system = load_system()
 
+    # first with the default allocator, then tuned as the command-line tools run
+    t_untuned = median_time(lambda: solve(system, speed_kmh=250, f=F), rep_solve, warmup=2)
+    from freqsolver import tune_allocator
+
+    tuned = tune_allocator()
     t_solve = median_time(lambda: solve(system, speed_kmh=250, f=F), rep_solve, warmup=2)
     t_table = median_time(lambda: solve(system, speed_kmh=250, f=F).table(), rep_solve)
     t_indep = median_time(lambda: solve(system, speed_kmh=250, f=F, coupling="independent"), rep_solve)
     print(f"\nbaseline, 250 km/h, {F.size} frequencies 0.2-100 Hz (median of {rep_solve}):")
+    print(f"  solve, coupled, default malloc {t_untuned * 1e3:8.2f} ms")
     print(f"  solve, coupled                 {t_solve * 1e3:8.2f} ms   target <= {TARGET_BASELINE_S * 1e3:.0f} ms  "
-          f"{verdict(t_solve, TARGET_BASELINE_S)}")
+          f"{verdict(t_solve, TARGET_BASELINE_S)}"
+          + ("  (freqsolver.tune_allocator(), as the CLIs run)" if tuned else "  (allocator not tunable here)"))
     print(f"  solve + table(), coupled       {t_table * 1e3:8.2f} ms   (all {len(ALL_CHANNELS)} channel PSDs)")
     print(f"  solve, independent             {t_indep * 1e3:8.2f} ms")
 

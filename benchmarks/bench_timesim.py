@@ -111,6 +111,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer and shorter runs")
     args = ap.parse_args(argv)
+    from freqsolver import tune_allocator
+
+    tune_allocator()  # as the command-line tools run
     rep = 1 if args.quick else 3
     print(f"timesim benchmark: Python {sys.version.split()[0]}, 250 km/h, dt = 2e-4 s, log 2500 Hz")
     for mode, dur in (("fixed", 3.0 if args.quick else 10.0), ("moving", 1.0 if args.quick else 4.0)):

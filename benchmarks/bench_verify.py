@@ -65,6 +65,9 @@ def main(argv=None) -> int:
     ap.add_argument("--log", type=Path, default=None, help="an existing 60 s log to post-process")
     ap.add_argument("--full", action="store_true", help="also time one whole `verify run`")
     args = ap.parse_args(argv)
+    from freqsolver import tune_allocator
+
+    tune_allocator()  # as the command-line tools run
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         log = args.log

@@ -11,6 +11,7 @@ excited by German irregularity spectra.
 >>> res.rms("carbody.bounce.acc", band=(0.5, 20.0))  # doctest: +SKIP
 """
 
+from .allocator import tune_allocator
 from .errors import ModelInputError
 from .params import System, load_system
 from .result import RandomResponse
@@ -19,6 +20,6 @@ from .spectra import GermanSpectrum, TabulatedSpectrum, temporal_psd
 
 __all__ = [
     "load_system", "solve", "System", "RandomResponse", "ModelInputError",
-    "GermanSpectrum", "TabulatedSpectrum", "temporal_psd", "default_frequencies",
+    "GermanSpectrum", "TabulatedSpectrum", "temporal_psd", "default_frequencies", "tune_allocator",
 ]
 __version__ = "0.1.0"

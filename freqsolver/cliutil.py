@@ -14,7 +14,13 @@ __all__ = ["HelpFormatter", "run_cli"]
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Keep the description's and epilog's line breaks; append a default that the help
-    text does not state already (none for flags and options without a default)."""
+    text does not state already (none for flags and options without a default).
+
+    Parameters
+    ----------
+    prog, indent_increment, max_help_position, width
+        As :class:`argparse.HelpFormatter` (argparse passes them).
+    """
 
     def _get_help_string(self, action):
         text = action.help or ""
@@ -48,6 +54,9 @@ def run_cli(parser: argparse.ArgumentParser, commands: Mapping[str, Callable], p
         The command's code; 2 for bad input (argparse's usage errors included; ``--help`` gives 0);
         1 for other operating-system errors (a file that cannot be written).
     """
+    from .allocator import tune_allocator
+
+    tune_allocator()  # the numerics' large temporaries: see freqsolver.allocator
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help and usage errors: argparse has printed already
