@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import cProfile
 import pstats
-import resource
 import subprocess
 import sys
 import tempfile

@@ -9,7 +9,6 @@ code 2; a failed write exits with code 1.
 from __future__ import annotations
 
 import argparse
-import sys
 import textwrap
 from pathlib import Path
 

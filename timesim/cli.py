@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from freqsolver.cli import parse_sets
 from freqsolver.cliutil import HelpFormatter as _Formatter

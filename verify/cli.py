@@ -167,7 +167,7 @@ def _cmd_view(args) -> int:
 
 
 def _cmd_paper(args) -> int:
-    from .paper import claims_table_text, evaluate_claims, write_paper
+    from .paper import Claim, claims_table_text, write_paper
     from .pipeline import FORMAT, write_outputs
     from .report import build_report
 
@@ -192,12 +192,9 @@ def _cmd_paper(args) -> int:
     write_outputs(out, summary, spectra)
     build_report(out)
     claims = paper["claims"]
-    from .paper import Claim
-
     print(claims_table_text([Claim(**c) for c in claims]))
     held = sum(1 for c in claims if c["holds"])
     print(f"{held} of {len(claims)} claims hold on this model; figures and report.html in {out}/")
-    del evaluate_claims
     return 0
 
 

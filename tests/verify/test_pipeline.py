@@ -96,3 +96,13 @@ def test_bad_input_exit_2(argv, fragment, capsys, tmp_path, monkeypatch):
 def test_regress_command(capsys):
     assert main(["regress"]) == 0
     assert "PASS" in capsys.readouterr().out
+
+
+def test_paper_command_writes_figures_claims_and_report(tmp_path, capsys):
+    assert main(["paper", "--out", str(tmp_path)]) == 0
+    for name in ("fig4_baseline.png", "fig9_track_damping.png", "claims.csv", "claims.json", "report.html"):
+        assert (tmp_path / name).exists(), name
+    html = (tmp_path / "report.html").read_text()
+    assert "claim" in html.lower() and "speed" in html.lower()
+    out = capsys.readouterr().out
+    assert "59 of 73 claims hold" in out
