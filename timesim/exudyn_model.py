@@ -137,6 +137,17 @@ def _solve(mbs, s: IntegratorSettings, n_steps: int, pre, post, reuse_pattern: b
         raise RuntimeError("Exudyn's dynamic solver failed")
 
 
+def _add_nodes(mbs, q0: np.ndarray, sizes) -> list:
+    """One ``NodeGenericODE2`` per consecutive slice of ``q0`` (empty slices skipped), at rest."""
+    nodes, a = [], 0
+    for sz in sizes:
+        if sz:
+            nodes.append(mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0] * sz, initialCoordinates=list(q0[a:a + sz]),
+                                                     initialCoordinates_t=[0.0] * sz, numberOfODE2Coordinates=sz)))
+        a += sz
+    return nodes
+
+
 def _container(A: sps.spmatrix) -> "exu.MatrixContainer":
     c = exu.MatrixContainer()
     A = sps.csr_matrix(A)
@@ -197,16 +208,7 @@ class LinearTwin:
         SC = exu.SystemContainer()
         mbs = SC.AddSystem()
         self._SC, self.mbs = SC, mbs
-        sizes = [len(first), n - len(first)]
-        starts = [0, len(first)]
-        nodes = []
-        for a, sz in zip(starts, sizes):
-            if sz == 0:
-                continue
-            nodes.append(mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0] * sz,
-                                                     initialCoordinates=list(q0p[a:a + sz]),
-                                                     initialCoordinates_t=[0.0] * sz,
-                                                     numberOfODE2Coordinates=sz)))
+        nodes = _add_nodes(mbs, q0p, [len(first), n - len(first)])
         self._node_obs = nodes[0]
         self._obj = mbs.AddObject(ObjectGenericODE2(nodeNumbers=nodes, massMatrix=_container(Mp),
                                                     stiffnessMatrix=_container(Kp), dampingMatrix=_container(Cp),
@@ -368,11 +370,7 @@ class MovingContactTwin:
         SC = exu.SystemContainer()
         mbs = SC.AddSystem()
         self._SC, self.mbs = SC, mbs
-        sizes = [10, n_rail, n - 10 - n_rail]
-        starts = [0, 10, 10 + n_rail]
-        self._nodes = [mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0] * sz, initialCoordinates=list(self.q0[a:a + sz]),
-                                                   initialCoordinates_t=[0.0] * sz, numberOfODE2Coordinates=sz))
-                       for a, sz in zip(starts, sizes)]
+        self._nodes = _add_nodes(mbs, self.q0, [10, n_rail, n - 10 - n_rail])
         mbs.AddObject(ObjectGenericODE2(nodeNumbers=self._nodes, massMatrix=_container(M), stiffnessMatrix=_container(K),
                                         dampingMatrix=_container(C), forceVector=list(np.asarray(F0, float)),
                                         jacobianUserFunction=_dummy_jacobian))

@@ -25,14 +25,13 @@ from typing import Callable
 
 import numpy as np
 import scipy.signal as sg
-import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 from freqsolver.channels import MOTION_BASES
 from freqsolver.params import System
 from freqsolver.vehicle import DOF_NAMES
 
-from .assembly import TrackModel, assemble, contact_row
+from .assembly import TrackModel, assemble, fixed_contact
 from .exudyn_model import IntegratorSettings, MovingContactTwin
 from .model import InputCache
 
@@ -94,14 +93,8 @@ class MovingModel:
         self.speed = float(speed) if speed is not None else 0.0
         X0 = m.wheel_X.copy()
         # static equilibrium with the contact springs at the initial positions
-        G = np.zeros((NW, m.n))
-        for j in range(NW):
-            dofs, g = contact_row(m, float(X0[j]))
-            G[j, dofs] += g
-        D = G.copy()
-        D[np.arange(NW), np.arange(6, 10)] -= 1.0
-        K0 = (m.K + sps.csr_matrix(m.kh * D.T @ D)).tocsc()
-        self.q_static = spla.spsolve(K0, m.gravity)
+        Kc, _, G = fixed_contact(m)
+        self.q_static = spla.spsolve((m.K + Kc).tocsc(), m.gravity)
         self.contact_preload = m.kh * (G @ self.q_static - self.q_static[6:10])
         self._w_static = G @ self.q_static  # static rail deflection under each wheel at t = 0 [m]
         self._X0 = X0

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -30,6 +29,7 @@ from scipy import stats
 
 from freqsolver import solve
 from freqsolver.errors import ModelInputError
+from freqsolver.io import atomic_write_bytes
 from freqsolver.params import System, load_system, system_from_tree
 
 __all__ = ["VerifyConfig", "run_verification", "compare_logs", "allowed_failures", "CHANNEL_FALSE_ALARM",
@@ -337,15 +337,6 @@ def transfer_check(log, system_fe: System, *, f_range=(1.0, 80.0), nperseg: int 
     return out
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def write_outputs(out_dir: Path, summary: dict, spectra: dict | None) -> None:
     """Write ``summary.json`` and ``spectra.npz`` atomically.
 
@@ -362,11 +353,11 @@ def write_outputs(out_dir: Path, summary: dict, spectra: dict | None) -> None:
     import io
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    _atomic_write(out_dir / "summary.json", json.dumps(summary, indent=1, allow_nan=True).encode())
+    atomic_write_bytes(out_dir / "summary.json", json.dumps(summary, indent=1, allow_nan=True).encode())
     if spectra is not None:
         buf = io.BytesIO()
         np.savez(buf, **spectra)
-        _atomic_write(out_dir / "spectra.npz", buf.getvalue())
+        atomic_write_bytes(out_dir / "spectra.npz", buf.getvalue())
 
 
 def _versions() -> dict:
