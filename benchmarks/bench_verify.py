@@ -3,9 +3,11 @@
 Run: ``python benchmarks/bench_verify.py [--quick] [--log RUN.mcap]``
 
 1. Makes (or takes) a 60 s, 2 kHz, all-channel fixed-mode log.
-2. Times the post-processing of it, stage by stage, median of several runs:
-   read (CRC-checked) + Welch + compare (incl. the transfer check) + report +
-   Rerun recording. Target: <= 5 s in all on the 2-core reference machine.
+2. Times the cold post-processing of it, stage by stage, median of several
+   runs, each in a fresh process: read (CRC-checked) + Welch + compare + the
+   transfer check + comfort/safety + outputs + report + Rerun recording (its
+   worker runs beside the report, :mod:`verify.overlap`). Target: <= 5 s in
+   all on the 2-core reference machine.
 3. With ``--full``: one whole ``verify run`` (both modes, default durations),
    printing every stage's time and the frequency/time speed ratio.
 
@@ -58,7 +60,7 @@ def post_process(log_path: Path, out: Path) -> dict[str, float]:
     finish(out, system, float(log.metadata["speed_mps"]), 1, "random_phase", cmp, {}, rrd=True, timings=timings,
            logs={"fixed": log})
     t.update({k: v for k, v in timings.items() if k not in t})  # every stage the pipeline times (comfort_safety, ...)
-    t["total"] = sum(t.values())
+    t["total"] = sum(v for k, v in t.items() if not k.endswith("_background"))  # overlapped stages are not added
     # the whole call, also what lies between the stages (system_from_log, summary rewrite); CPU time is
     # what the stages cost this process, robust to other processes on a shared machine
     t["wall, whole call"] = time.perf_counter() - w0
@@ -66,15 +68,34 @@ def post_process(log_path: Path, out: Path) -> dict[str, float]:
     return t
 
 
+def _cold_run(log: Path, out: Path) -> dict[str, float]:
+    """One cold post-processing, in a fresh interpreter (as a command-line ``verify compare`` is)."""
+    import json
+    import subprocess
+
+    proc = subprocess.run([sys.executable, __file__, "--one", str(log), str(out)], capture_output=True, text=True)
+    if proc.returncode:
+        raise RuntimeError(f"cold run failed:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="one repeat")
+    ap.add_argument("--quick", action="store_true", help="3 cold runs instead of 7")
     ap.add_argument("--log", type=Path, default=None, help="an existing 60 s log to post-process")
     ap.add_argument("--full", action="store_true", help="also time one whole `verify run`")
+    ap.add_argument("--one", nargs=2, type=Path, metavar=("LOG", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     from freqsolver import tune_allocator
 
     tune_allocator()  # as the command-line tools run
+    if args.one:  # the child of _cold_run: numpy, scipy, freqsolver and verify are imported, nothing else
+        import json
+
+        print(json.dumps(post_process(*args.one)))
+        return 0
+    import os
+
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         log = args.log
@@ -82,28 +103,23 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             log = make_log(tmp / "fixed.mcap")
             print(f"made a 60 s fixed-mode log in {time.perf_counter() - t0:.1f} s")
-        reps = 1 if args.quick else 4
-        rows = [post_process(log, tmp / f"out{i}") for i in range(reps)]
+        reps = 3 if args.quick else 7
+        load = os.getloadavg()[0]
+        rows = [_cold_run(log, tmp / f"out{i}") for i in range(reps)]
         keys = rows[0].keys()
-        # the first run in a process pays the imports (matplotlib, rerun) and builds the
-        # comparison kernels; a command-line `verify compare` is always such a cold run
-        import os
-
-        print(f"post-processing of a 60 s, 2 kHz, all-channel log (load average {os.getloadavg()[0]:.1f} "
-              f"on {os.cpu_count()} CPUs: other processes slow every stage):")
-        warm = rows[1:]
-        print(f"  {'stage':17s} {'cold':>8s}" + (f" {'warm (median of ' + str(len(warm)) + ')':>22s}" if warm else ""))
+        print(f"cold post-processing of a 60 s, 2 kHz, all-channel log, each run in a fresh process "
+              f"(load average {load:.1f} on {os.cpu_count()} CPUs: other processes slow every stage):")
+        print(f"  {'stage':17s} {'median of ' + str(reps):>13s} {'min':>8s} {'max':>8s}")
         for k in keys:
-            line = f"  {k:17s} {rows[0][k]:7.3f} s"
-            if warm:
-                line += f" {float(np.median([r[k] for r in warm])):21.3f} s"
-            print(line)
-        cold = rows[0]["wall, whole call"]
+            v = [r[k] for r in rows]
+            print(f"  {k:17s} {float(np.median(v)):11.3f} s {min(v):6.3f} s {max(v):6.3f} s")
+        cold = float(np.median([r["wall, whole call"] for r in rows]))
         flag = verdict(cold, TARGET_POST)
-        print(f"  target <= {TARGET_POST} s (cold run, whole call, wall): {flag}; CPU of the cold call "
-              f"{rows[0]['CPU, whole call']:.2f} s (under load the wall time is not the code's cost)")
-        print("  (cold = the first post-processing in a fresh process, imports of matplotlib and rerun included;"
-              " a command-line `verify compare` adds the interpreter and numpy/scipy imports, ~1 s CPU)")
+        print(f"  target <= {TARGET_POST} s (cold run, whole call, wall, median): {flag}")
+        print("  (cold = the first post-processing in a fresh process: imports of matplotlib, rerun and pandas "
+              "included, numpy/scipy/verify not; a command-line `verify compare` adds those and the interpreter, "
+              "~1 s CPU.\n   rrd is what the recording adds to the call; rrd_background is its worker's own time, "
+              "beside the report on the second core, not added to the total)")
         if args.full:
             from verify.pipeline import VerifyConfig, run_verification
 

@@ -463,6 +463,19 @@ def finish(out_dir: Path, system: System, speed: float, seed, method: str, cmp: 
     logs : dict of str to SignalLog, optional
         The logs already read (saves reading them again for the recording).
     """
+    from contextlib import nullcontext
+
+    from .overlap import RecordingJob
+
+    modes = cmp["modes"]
+    sources = (dict(logs) if logs else {m: out_dir / modes[m]["mcap"] for m in modes}) if rrd else {}
+    main_mode = "fixed" if "fixed" in sources else next(iter(sources), None)
+    # started first: its worker imports rerun on the other core while this process writes and draws the report
+    with RecordingJob(sources[main_mode], out_dir / "recording.rrd") if rrd else nullcontext() as recording:
+        return _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings, paper)
+
+
+def _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings, paper) -> dict:
     modes = cmp["modes"]
     for m, facts in runs.items():
         if m in modes:
@@ -495,16 +508,12 @@ def finish(out_dir: Path, system: System, speed: float, seed, method: str, cmp: 
 
     build_report(out_dir)
     timings["report"] = time.perf_counter() - t
-    if rrd:
+    if recording is not None:
         t = time.perf_counter()
-        from .rerunlog import write_recording
-
-        sources = dict(logs) if logs else {m: out_dir / modes[m]["mcap"] for m in modes}
-        images = psd_images(out_dir)
-        main_mode = "fixed" if "fixed" in sources else next(iter(sources))
-        write_recording(sources[main_mode], out_dir / "recording.rrd", psd_images=images,
-                        texts={"summary": summary_text(summary)})
-        timings["rrd"] = time.perf_counter() - t
+        recording.close(psd_images=psd_images(out_dir), texts={"summary": summary_text(summary)})
+        timings["rrd"] = time.perf_counter() - t  # what the recording added to this call's time
+        if recording.background:
+            timings["rrd_background"] = recording.worker_s  # the worker's own time, beside the report
     summary["timings_s"] = timings
     write_outputs(out_dir, summary, None)  # only the timings changed
     return summary

@@ -610,7 +610,8 @@ def _run_section(summary: Mapping, build_s: float | None) -> str:
                    "timesim_moving": "time simulation, moving", "read": "MCAP read", "welch": "Welch PSDs",
                    "compare": "comparison", "transfer": "transfer check", "comfort_safety": "comfort and safety",
                    "stationary_error": "stationary assumption vs speed (solvers)",
-                   "write": "outputs written", "report": "report", "rrd": "Rerun recording"}
+                   "write": "outputs written", "report": "report", "rrd": "Rerun recording",
+                   "rrd_background": "Rerun recording, in a worker beside the report (overlapped, not added)"}
     t_rows = [(stage_names.get(k, k), f"{_g(v)} s") for k, v in timings.items()]
     post = [k for k in ("read", "welch", "compare", "transfer", "comfort_safety", "write", "report", "rrd")
             if _finite(timings.get(k))]

@@ -112,7 +112,7 @@ import rerun.blueprint as rrb
 
 from freqsolver import channels as vocab
 
-__all__ = ["write_recording", "view", "Geometry", "TrackStatics", "track_statics", "anim_stride", "TIMELINE"]
+__all__ = ["write_recording", "RecordingWriter", "view", "Geometry", "TrackStatics", "track_statics", "anim_stride", "TIMELINE"]
 
 TIMELINE = "time"
 """Name of the recording's timeline (a duration in ns of simulated time)."""
@@ -816,13 +816,25 @@ def _blueprint(series, psd_paths: Sequence[tuple[str, str]], note_paths: Sequenc
             tabs.append(rrb.Tabs(*[rrb.Grid(*v, name=k or "other") for k, v in by_prefix.items()], name="PSD"))
     tabs.append(rrb.Tabs(*[rrb.TextDocumentView(origin="/" + p, name=n) for n, p in note_paths], name="Notes"))
     names = [str(t.name) for t in tabs]  # Tabs(active_tab=<str>) matches views only, not containers
-    active = 0 if active_tab is None else next((i for i, n in enumerate(names) if n.lower() == active_tab.lower()),
-                                                None)
-    if active is None:
-        raise ValueError(f"active_tab must be one of {names}, got {active_tab!r}")
+    assert names == _tab_names(series, bool(psd_paths))
+    active = _active_index(names, active_tab)
     # side panels collapsed (their buttons at the top right open them): the views get the window
     return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=active), rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
                          rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
+
+
+def _tab_names(series, has_images: bool) -> list[str]:
+    """The blueprint's tabs, in order."""
+    return ["Time series"] * bool(series) + ["Vehicle 3D"] + ["PSD"] * has_images + ["Notes"]
+
+
+def _active_index(names: Sequence[str], active_tab: str | None) -> int:
+    if active_tab is None:
+        return 0
+    active = next((i for i, n in enumerate(names) if n.lower() == str(active_tab).lower()), None)
+    if active is None:
+        raise ValueError(f"active_tab must be one of {names}, got {active_tab!r}")
+    return active
 
 
 _FORCE_WINDOW_S = 0.25  # [s] half width of the Vehicle 3D tab's force plot around the time cursor
@@ -919,54 +931,118 @@ def write_recording(log, path, *, psd_images: Mapping[str, bytes] | None = None,
         ``max_anim_rate_hz``, an image that is not PNG/JPEG, a text named
         ``"recording"`` or an unknown ``active_tab``.
     """
-    for name, value in (("exaggeration", exaggeration), ("track_exaggeration", track_exaggeration)):
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive number, got {value!r}")
-    if not (math.isfinite(max_anim_rate_hz) and max_anim_rate_hz > 0):
-        raise ValueError(f"max_anim_rate_hz must be a positive number, got {max_anim_rate_hz!r}")
     texts = dict(texts or {})
+    images = {str(k): bytes(v) for k, v in (psd_images or {}).items()}
+    _check_extras(images, texts)
+    writer = RecordingWriter(log, path, exaggeration=exaggeration, track_exaggeration=track_exaggeration,
+                             max_anim_rate_hz=max_anim_rate_hz, application_id=application_id,
+                             active_tabs=(active_tab, bool(images)))
+    return writer.close(psd_images=images, texts=texts, active_tab=active_tab)
+
+
+def _check_extras(images: Mapping[str, bytes], texts: Mapping[str, str]) -> dict[str, str]:
+    """Media type per image; ValueError for an image that is not PNG/JPEG or a text named "recording"."""
     if "recording" in texts:
         raise ValueError("texts: the name 'recording' is reserved for the recording's own description")
-    images = {str(k): bytes(v) for k, v in (psd_images or {}).items()}
-    media = {k: _media_type(k, v) for k, v in images.items()}
-    if not hasattr(log, "signals"):
-        from timesim.mcaplog import read_log
+    return {k: _media_type(k, v) for k, v in images.items()}
 
-        log = read_log(log)
 
-    path = Path(path)
-    part = path.with_name(path.name + ".part")
-    geo = Geometry.from_toml(log.metadata.get("system_toml"))
-    mode = log.metadata.get("mode", "")
-    series = _series_entities(log)
-    psd_paths = [(n, _named_entity("psd", n)) for n in images]
-    note_paths = [("recording", _entity("notes", "recording"))] + [(n, _named_entity("notes", n)) for n in texts]
-    blueprint = _blueprint(series, psd_paths, note_paths, geo, active_tab)
+class RecordingWriter:
+    """:func:`write_recording` in two halves: the log's data now, images, notes and blueprint at :meth:`close`.
 
-    rec = rr.RecordingStream(application_id)
-    try:
-        rec.save(part, default_blueprint=blueprint)  # before logging: earlier data would be lost
-        name = f"railvib {mode or 'run'} {log.metadata.get('speed_kmh', '')} km/h: {Path(log.path).name}"
-        rec.send_recording_name(name.replace("  ", " "))
-        rec.log("scene", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        _log_signals(rec, log, series)
-        scene = _Scene(log, geo, exaggeration, track_exaggeration, max_anim_rate_hz, mode)
-        frames = _log_vehicle(rec, log, geo, scene)
-        frames.update(_log_track(rec, log, geo, scene))
-        for n, p in psd_paths:
-            rec.log(p, rr.EncodedImage(contents=images[n], media_type=media[n]), static=True)
-        rec.log(note_paths[0][1], rr.TextDocument(_describe(log, series, geo, scene, frames),
-                                                  media_type=rr.MediaType.MARKDOWN), static=True)
-        for n, p in note_paths[1:]:
-            rec.log(p, rr.TextDocument(str(texts[n]), media_type=rr.MediaType.MARKDOWN), static=True)
-        rec.flush()
-    except BaseException:
+    The first half (every signal and the 3D scene) is the bulk of the work;
+    splitting it off lets it run while the PSD images are still being drawn
+    (:class:`verify.overlap.RecordingJob`). The file is ``<path>.part`` until
+    :meth:`close` renames it; :meth:`abort` (or an error in either half)
+    deletes it. The blueprint is sent last, as the application's default
+    (what ``save(default_blueprint=...)`` does at the start).
+
+    Parameters
+    ----------
+    log, path, exaggeration, track_exaggeration, max_anim_rate_hz, application_id
+        As for :func:`write_recording`.
+    active_tabs : (str or None, bool), optional
+        An ``active_tab`` to check now, and whether there will be PSD
+        images: a bad tab name then fails before the data is written.
+    """
+
+    def __init__(self, log, path, *, exaggeration: float = 50.0, track_exaggeration: float = 500.0,
+                 max_anim_rate_hz: float = 50.0, application_id: str = "railvib",
+                 active_tabs: tuple | None = None):
+        for name, value in (("exaggeration", exaggeration), ("track_exaggeration", track_exaggeration)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not (math.isfinite(max_anim_rate_hz) and max_anim_rate_hz > 0):
+            raise ValueError(f"max_anim_rate_hz must be a positive number, got {max_anim_rate_hz!r}")
+        if not hasattr(log, "signals"):
+            from timesim.mcaplog import read_log
+
+            log = read_log(log)
+        self.path = Path(path)
+        self._part = self.path.with_name(self.path.name + ".part")
+        self._log = log
+        self._geo = Geometry.from_toml(log.metadata.get("system_toml"))
+        self._series = _series_entities(log)
+        if active_tabs is not None:
+            _active_index(_tab_names(self._series, active_tabs[1]), active_tabs[0])
+        rec = self._rec = rr.RecordingStream(application_id)
+        try:
+            rec.save(self._part)  # before logging: earlier data would be lost
+            mode = log.metadata.get("mode", "")
+            name = f"railvib {mode or 'run'} {log.metadata.get('speed_kmh', '')} km/h: {Path(log.path).name}"
+            rec.send_recording_name(name.replace("  ", " "))
+            rec.log("scene", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            _log_signals(rec, log, self._series)
+            self._scene = _Scene(log, self._geo, exaggeration, track_exaggeration, max_anim_rate_hz, mode)
+            self._frames = _log_vehicle(rec, log, self._geo, self._scene)
+            self._frames.update(_log_track(rec, log, self._geo, self._scene))
+        except BaseException:
+            self.abort()
+            raise
+
+    def close(self, *, psd_images: Mapping[str, bytes] | None = None, texts: Mapping[str, str] | None = None,
+              active_tab: str | None = None) -> Path:
+        """Log the images and notes, send the blueprint, and rename the file to ``path``.
+
+        Parameters
+        ----------
+        psd_images, texts, active_tab
+            As for :func:`write_recording`.
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
+        """
+        rec = self._rec
+        try:
+            texts = dict(texts or {})
+            images = {str(k): bytes(v) for k, v in (psd_images or {}).items()}
+            media = _check_extras(images, texts)
+            psd_paths = [(n, _named_entity("psd", n)) for n in images]
+            note_paths = [("recording", _entity("notes", "recording"))] + [(n, _named_entity("notes", n))
+                                                                          for n in texts]
+            blueprint = _blueprint(self._series, psd_paths, note_paths, self._geo, active_tab)
+            for n, p in psd_paths:
+                rec.log(p, rr.EncodedImage(contents=images[n], media_type=media[n]), static=True)
+            rec.log(note_paths[0][1], rr.TextDocument(_describe(self._log, self._series, self._geo, self._scene,
+                                                                self._frames),
+                                                      media_type=rr.MediaType.MARKDOWN), static=True)
+            for n, p in note_paths[1:]:
+                rec.log(p, rr.TextDocument(str(texts[n]), media_type=rr.MediaType.MARKDOWN), static=True)
+            rec.send_blueprint(blueprint, make_active=False, make_default=True)
+            rec.flush()
+        except BaseException:
+            self.abort()
+            raise
         rec.disconnect()
-        part.unlink(missing_ok=True)
-        raise
-    rec.disconnect()
-    os.replace(part, path)
-    return path
+        os.replace(self._part, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Stop writing and delete the partial file."""
+        self._rec.disconnect()
+        self._part.unlink(missing_ok=True)
 
 
 def _has_display() -> bool:

@@ -376,6 +376,27 @@ def test_write_is_atomic_and_inputs_are_checked(logs, tmp_path, monkeypatch):
     assert not out.exists() and not out.with_name(out.name + ".part").exists()
 
 
+def test_writer_in_two_halves_cleans_up_after_itself(logs, tmp_path):
+    """RecordingWriter (what the forked worker uses): data first, the rest at close; abort or a bad close leaves no file."""
+    out = tmp_path / "w.rrd"
+    part = out.with_name(out.name + ".part")
+    w = rerunlog.RecordingWriter(logs["fixed"], out)
+    assert part.exists() and not out.exists()
+    w.abort()
+    assert not part.exists() and not out.exists()
+    w = rerunlog.RecordingWriter(logs["fixed"], out)
+    with pytest.raises(ValueError, match="active_tab must be one of"):
+        w.close(active_tab="PSD")  # no images, so no PSD tab
+    assert not part.exists() and not out.exists()
+    with pytest.raises(ValueError, match="active_tab"):  # checked before any data is written
+        rerunlog.RecordingWriter(logs["fixed"], out, active_tabs=("PSD", False))
+    assert not part.exists()
+    got = rerunlog.RecordingWriter(logs["fixed"], out).close(psd_images={"fixed/contact1.force": PNG_A},
+                                                              active_tab="psd")
+    rb = Readback(got)
+    assert "/psd/fixed/contact1.force" in rb.static and len(rb.blueprints) == 1 and not part.exists()
+
+
 def test_geometry_from_the_system_toml(logs):
     geo = Geometry.from_toml(logs["fixed"].metadata["system_toml"])
     assert (geo.lc, geo.lt, geo.radius, geo.sleeper_spacing, geo.wheel1_offset) == (17.5, 2.5, 0.4575, 0.6, 0.3)
