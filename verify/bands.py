@@ -47,6 +47,7 @@ from .welch import SpectralEstimate, WelchSettings, welch_covariance
 
 __all__ = [
     "Band",
+    "nominal_frequency",
     "third_octave_bands",
     "user_bands",
     "band_bins",
@@ -60,6 +61,24 @@ __all__ = [
 
 _NOMINAL = (1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0)
 _EDGE_RTOL = 1e-9
+
+
+def nominal_frequency(fc: float) -> float:
+    """IEC nominal label of a third-octave centre ``fc`` [Hz] (1, 1.25, 1.6, 2, 2.5, 3.15, 4, 5, 6.3, 8 x 10^k).
+
+    A centre that is not a third-octave one is rounded to 3 significant figures.
+
+    Parameters
+    ----------
+    fc : float
+        Band centre [Hz], > 0.
+    """
+    e = math.floor(math.log10(fc) + 1e-9)
+    m = fc / 10**e
+    best = min(_NOMINAL + (10.0,), key=lambda v: abs(math.log(m / v)))
+    if abs(math.log(m / best)) < 0.012:
+        return float(f"{best * 10**e:.4g}")
+    return float(f"{fc:.3g}")
 
 
 @dataclass(frozen=True)
@@ -101,12 +120,7 @@ class Band:
 
         For a non-1/3-octave band: the centre rounded to 3 significant figures.
         """
-        e = math.floor(math.log10(self.fc) + 1e-9)
-        m = self.fc / 10**e
-        best = min(_NOMINAL + (10.0,), key=lambda v: abs(math.log(m / v)))
-        if abs(math.log(m / best)) < 0.012:
-            return float(f"{best * 10**e:.4g}")
-        return float(f"{self.fc:.3g}")
+        return nominal_frequency(self.fc)
 
     @property
     def label(self) -> str:

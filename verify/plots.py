@@ -418,9 +418,14 @@ def band_ratio_plot(bands: Sequence[Mapping], *, channel: str, mode: str, ax=Non
         if (~ok).any():
             _intervals(ax, fc[~ok], r[~ok], lo[~ok], hi[~ok], marker=marker, colour=_FAIL_COLOUR, ms=5, lw=1.3,
                        mfc="white", label=f"{mode}: FAILED (1 outside interval)")
-            for x, y in zip(fc[~ok] if annotate else (), np.where(np.isfinite(hi[~ok]), hi[~ok], r[~ok])):
-                ax.annotate(f"{x / shift:g} Hz", (x, y), xytext=(0, 3), textcoords="offset points",
-                            ha="center", va="bottom", fontsize=7, color=_FAIL_COLOUR)
+            from .bands import nominal_frequency
+
+            # nominal band names ("12.5", not "12.5893 Hz"; the axis gives the unit); neighbouring
+            # failed bands (third octaves lie ~5 mm apart) alternate between two heights so they do not overlap
+            tops = np.where(np.isfinite(hi[~ok]), hi[~ok], r[~ok])
+            for i, (x, y) in enumerate(zip(fc[~ok] if annotate else (), tops)):
+                ax.annotate(f"{nominal_frequency(x / shift):g}", (x, y), xytext=(0, 3 + 8 * (i % 2)),
+                            textcoords="offset points", ha="center", va="bottom", fontsize=7, color=_FAIL_COLOUR)
         _set_scales(ax, "log", "log")
         finite = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in (lo, hi, r)] + [np.array([1.0])])
         old = (1.0, 1.0) if fresh else ax.get_ylim()
@@ -519,8 +524,9 @@ def moving_vs_fixed_plot(bands_by_channel: Mapping[str, Sequence[Mapping]], *, a
         ax.set_xlabel("band centre frequency [Hz]")
         ax.set_ylabel("moving / fixed band power [dB]")
         predicted = any(all("predicted" in b for b in bands) for bands in bands_by_channel.values())
-        _title(ax, "moving vs fixed: filled = significant difference, open = inside the intervals"
-               + ("; dashed: moving frame / stationary (predicted)" if predicted else ""))
+        # one short title line: the long key was cut at the figure's right edge
+        _title(ax, "moving / fixed band power: filled = significant, open = inside the interval"
+               + (", dashed = predicted" if predicted else ""))
         ax.legend(loc="best", ncols=3)
     return ax
 

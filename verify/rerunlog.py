@@ -122,7 +122,7 @@ _QUANTITY_TITLE = {"disp": "displacement", "vel": "velocity", "acc": "accelerati
 _COLORS = {
     "carbody": (70, 130, 200, 255), "bogie": (90, 90, 90, 255), "wheelset": (170, 40, 40, 255),
     "rail": (200, 200, 210, 255), "irregularity": (240, 160, 20, 255), "sleeper": (140, 110, 80, 255),
-    "ballast": (95, 95, 80, 255),
+    "ballast": (95, 95, 80, 255), "suspension": (215, 205, 120, 255),
 }
 
 
@@ -562,12 +562,14 @@ def _log_vehicle(rec, log, geo: Geometry, scene: _Scene) -> dict[str, int]:
     frames = {}
     E, rate = scene.E, scene.rate
     R = geo.radius
+    poses: dict = {}  # part -> (nominal pose [m], sample indices, drawn translation (m, 3), drawn pitch (m,), (t0, dt) [ns])
     for part, (centre, half, color) in geo.parts().items():
         path = _entity("scene", "vehicle", part)
         wheel = part.startswith("wheelset")
         j = int(part[-1]) - 1 if wheel else None
         z_static = scene.statics.w0_wheels[j] * scene.Et if wheel else scene.vehicle_drop
-        rec.log(path, rr.Transform3D(translation=centre + np.array([0.0, 0.0, z_static])), static=True)
+        poses[part] = (centre + np.array([0.0, 0.0, z_static]), None, np.zeros((1, 3)), np.zeros(1), None)
+        rec.log(path, rr.Transform3D(translation=poses[part][0]), static=True)
         if wheel:  # two wheels and the axle, axis along y
             rec.log(path + "/body", rr.Cylinders3D(
                 lengths=[0.14, 0.14, 2 * _GAUGE_HALF], radii=[R, R, 0.09],
@@ -598,8 +600,11 @@ def _log_vehicle(rec, log, geo: Geometry, scene: _Scene) -> dict[str, int]:
             trans[:, 2] = E * fr.values[:, 0]
             idx = fr.idx
         cols = dict(translation=trans)
+        theta = np.zeros(m)
         if not wheel:
-            cols["quaternion"] = _pitch_quaternions(E * fr.values[:, 1])
+            theta = E * fr.values[:, 1]
+            cols["quaternion"] = _pitch_quaternions(theta)
+        poses[part] = (poses[part][0], idx, trans, theta, (fr.t0_ns, fr.dt_ns))
         rec.send_columns(path + "/body", indexes=[_time_column(fr.t0_ns, fr.dt_ns, idx)],
                          columns=rr.Transform3D.columns(**cols))
         frames[part] = m
@@ -624,7 +629,75 @@ def _log_vehicle(rec, log, geo: Geometry, scene: _Scene) -> dict[str, int]:
                          .partition([4] * m))
         frames["forces"] = m
         scene.force_scale = f_scale
+    frames.update(_log_suspension(rec, log, geo, poses))
     return frames
+
+
+_SPRING_Y = 1.0  # [m] lateral place of the drawn springs (illustrative: beside the wheels, under the frame's sides)
+_SPRING_DX = 0.55  # [m] the secondary springs' distance from the bogie centre (illustrative)
+
+
+def _spring_points(a: np.ndarray, b: np.ndarray, turns: int = 4, width: float = 0.07) -> np.ndarray:
+    """A zig-zag spring from ``a`` to ``b`` (both (n, 3)), straight at both ends: (n, 2 turns + 4, 3)."""
+    s = np.concatenate([[0.0, 0.12], np.linspace(0.18, 0.82, 2 * turns), [0.88, 1.0]])
+    zig = np.zeros_like(s)
+    zig[2:-2] = width * np.where(np.arange(2 * turns) % 2 == 0, -1.0, 1.0)
+    pts = a[:, None, :] + (b - a)[:, None, :] * s[None, :, None]
+    pts[:, :, 0] += zig[None, :]
+    return pts
+
+
+def _log_suspension(rec, log, geo: Geometry, poses: dict) -> dict[str, int]:
+    """Secondary (bogie frame to car floor) and primary (axle box to bogie frame) springs between the drawn bodies.
+
+    Each end rides on its body: nominal pose + the body's drawn translation + its drawn pitch about its centre,
+    the same transform the viewer applies to the body itself, so the springs stretch and tilt with the motion.
+    """
+    parts = geo.parts()
+    timed = [p[1] for p in poses.values() if p[1] is not None]
+    bases = {p[4] for p in poses.values()}
+    n = min((i.size for i in timed), default=0)
+    animated = (len(timed) == len(poses) and len(bases) == 1 and n > 0
+                and all(np.array_equal(i[:n], timed[0][:n]) for i in timed))
+    if not animated:
+        n = 1
+
+    def world(part: str, local) -> np.ndarray:
+        """The drawn position of the body-fixed point ``local`` (relative to the part's centre) per frame, (n, 3)."""
+        p0, _idx, trans, theta, _base = poses[part]
+        tr = trans[:n] if animated else np.zeros((1, 3))
+        th = theta[:n] if animated else np.zeros(1)
+        dx, dy, dz = local
+        c, s = np.cos(th), np.sin(th)  # nose-up pitch: rotation about y by -theta (_pitch_quaternions)
+        return np.stack([p0[0] + tr[:, 0] + dx * c - dz * s, p0[1] + tr[:, 1] + dy + 0 * th,
+                         p0[2] + tr[:, 2] + dx * s + dz * c], axis=-1)
+
+    cb_c, cb_half, _ = parts["carbody"]
+    springs = []
+    for jb, xb in enumerate(geo.bogie_x, start=1):
+        b_c, b_half, _ = parts[f"bogie{jb}"]
+        for dx in (-_SPRING_DX, _SPRING_DX):
+            for y in (-_SPRING_Y, _SPRING_Y):
+                springs.append(_spring_points(world(f"bogie{jb}", (dx, y, b_half[2])),
+                                              world("carbody", (xb + dx - cb_c[0], y, -cb_half[2]))))
+    for jw, xw in enumerate(geo.wheel_x, start=1):
+        jb = int(np.argmin(np.abs(np.asarray(geo.bogie_x) - xw))) + 1
+        b_c, b_half, _ = parts[f"bogie{jb}"]
+        for y in (-_SPRING_Y, _SPRING_Y):
+            springs.append(_spring_points(world(f"wheelset{jw}", (0.0, y, 0.0)),
+                                          world(f"bogie{jb}", (xw - b_c[0], y, -b_half[2]))))
+    pts = np.stack(springs, axis=1)  # (n, springs, points, 3)
+    path = _entity("scene", "vehicle", "suspension")
+    rec.log(path, rr.LineStrips3D.from_fields(colors=[_COLORS["suspension"]], radii=[0.025], show_labels=False),
+            static=True)
+    if not animated:
+        rec.log(path, rr.LineStrips3D.from_fields(strips=list(pts[0])), static=True)
+        return {}
+    (t0_ns, dt_ns), = bases
+    k = pts.shape[1]
+    rec.send_columns(path, indexes=[_time_column(t0_ns, dt_ns, timed[0][:n])],
+                     columns=rr.LineStrips3D.columns(strips=pts.reshape(n * k, -1, 3)).partition([k] * n))
+    return {"suspension": n}
 
 
 _ARROW_M = 0.6  # [m] drawn length of the static wheel load's arrow
@@ -749,6 +822,9 @@ def _describe(log, series, geo: Geometry, scene: _Scene, frames: Mapping[str, in
         f"`(wheelset<j>.bounce.disp - rail<j>.disp - irregularity<j>.disp) x {E:g}`, the contact compression "
         f"(micrometres). Bogies and car body: `.bounce.disp` and `.pitch.disp` (nose-up positive) x{E:g}, resting "
         f"{-scene.vehicle_drop:.2g} m lower with the static rail deflection.",
+        "- **Springs** (yellow, `scene/vehicle/suspension`): secondary, bogie frame to car floor, and primary, axle "
+        "box to bogie frame; each end rides on its body's drawn motion, so they stretch and tilt with it "
+        "(places illustrative).",
         f"- **Contact forces** (arrows beside the wheels, `scene/forces`): length = the wheel load (static + "
         f"`contact<j>.force`; the static {st.wheel_load / 1e3:.3g} kN is {_ARROW_M:g} m), colour = the dynamic part "
         f"(grey 0, red loading, blue unloading, saturated at +-{scene.force_scale / 1e3:.3g} kN, "
@@ -850,7 +926,8 @@ def _vehicle_tab(series, geo: Geometry):
                                        look_target=[x0, 0.0, 1.2], eye_up=[0.0, 0.0, 1.0]))
     xb = float(geo.bogie_x[0])
     close = rrb.Spatial3DView(
-        origin="/scene", name="leading bogie: rail, sleepers, contact forces",
+        # the 3D view has no legend: the title says which line is which
+        origin="/scene", name="leading bogie: rail (white), unloaded profile (orange), springs, contact forces",
         eye_controls=rrb.EyeControls3D(position=[xb + 1.0, -4.8, 0.8], look_target=[xb, 0.0, -0.1],
                                        eye_up=[0.0, 0.0, 1.0]))
     lower = [close]

@@ -35,6 +35,7 @@ from scipy import stats
 from freqsolver import channels as vocab
 from freqsolver import load_system, solve
 from verify import report as rep
+from verify.bands import nominal_frequency
 
 CHROMIUM = "/usr/bin/chromium"
 FAIL_CHANNEL, FAIL_FC = "contact1.force", 50.1
@@ -492,7 +493,14 @@ def test_plots_axes_and_markers(analytic):
     plots.band_ratio_plot(bands, channel=FAIL_CHANNEL, mode="fixed", ax=ax)
     assert ax.get_xscale() == "log"
     texts = [t.get_text() for t in ax.texts]
-    assert any("failed band" in t for t in texts) and f"{FAIL_FC:g} Hz" in texts
+    # the failed band named by its nominal third-octave label, without the unit the axis states
+    assert any("failed band" in t for t in texts) and f"{nominal_frequency(FAIL_FC):g}" in texts
+    assert not any(t.endswith(" Hz") and t[0].isdigit() for t in texts)
+    two = [dict(b, passed=False, ratio=4.0, ci_hi=3.0) if abs(b["fc"] - FAIL_FC) < 12 else b for b in bands]
+    _fig2, ax2 = plots.new_figure()
+    plots.band_ratio_plot(two, channel=FAIL_CHANNEL, mode="fixed", ax=ax2)
+    notes = sorted((a.xy[0], a.xyann[1]) for a in ax2.texts if hasattr(a, "xyann"))
+    assert len(notes) >= 2 and all(n1[1] != n0[1] for n0, n1 in zip(notes, notes[1:]))  # neighbours staggered
     red = [ln for ln in ax.lines if ln.get_label() == "fixed: FAILED (1 outside interval)"]
     assert len(red) == 1 and np.allclose(red[0].get_xdata() / 0.985, [FAIL_FC])
     lo, hi = ax.get_ylim()

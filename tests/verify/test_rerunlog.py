@@ -264,6 +264,23 @@ def test_animation_is_decimated_and_exaggerated(logs, tmp_path):
     for j in range(4):
         f = log.signal(f"contact{j + 1}.force").values[idx]
         np.testing.assert_allclose(vec[:, j, 2], 0.6 * (P0 + f) / P0, rtol=1e-5)
+    # springs: 8 secondary (2 x 2 per bogie) + 8 primary (2 per wheelset) strips per frame; each end rides on its body. The car-floor end of
+    # the first secondary spring (bogie 1, -x side, y -1 m) from the log: the car body's nominal pose plus
+    # E x bounce plus the lever arm turned by E x pitch (nose up lifts +x), as the viewer draws the body
+    assert np.array_equal(rb.times("/scene/vehicle/suspension"), t)
+    spr = rb.component("/scene/vehicle/suspension", "LineStrips3D:strips").reshape(n_frames, 16, -1, 3)
+    c0 = np.array(rb.static["/scene/vehicle/carbody"]["Transform3D:translation"].to_pylist()[0][0])
+    half_z = rb.static["/scene/vehicle/carbody/body"]["Boxes3D:half_sizes"].to_pylist()[0][0][2]
+    dx, th = geo.bogie_x[0] - rerunlog._SPRING_DX - geo.carbody_x, E * beta
+    np.testing.assert_allclose(spr[:, 0, -1, 2], c0[2] + E * sig.values[idx] + dx * np.sin(th) - half_z * np.cos(th),
+                               rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(spr[:, 0, -1, 0], c0[0] + dx * np.cos(th) + half_z * np.sin(th), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(spr[:, 0, :, 1], -rerunlog._SPRING_Y, rtol=1e-6)
+    # the lower end of the first primary spring is wheelset 1's axle centre, drawn
+    zw1 = rb.component("/scene/vehicle/wheelset1/body", "Transform3D:translation", 3)[:, 2]
+    z01 = rb.static["/scene/vehicle/wheelset1"]["Transform3D:translation"].to_pylist()[0][0][2]
+    np.testing.assert_allclose(spr[:, 8, 0, 2], z01 + zw1, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(spr[:, 8, 0, 0], geo.wheel_x[0], rtol=1e-6)
     # the full-rate time series is untouched by the decimation
     assert rb.times("/signals/carbody").size == len(sig)
     assert "x150" in rb.static["/notes/recording"]["TextDocument:text"].to_pylist()[0][0]
