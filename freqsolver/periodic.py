@@ -338,16 +338,15 @@ class PeriodicTrack:
         E = self._power(self.A_right, "right", n)
         F = self._power(self.A_left_inv, "left", n)
         I2 = eye(2, self.nf)
-        W = solve2(I2 - mm(E, F), I2)
-        FW, WE = mm(F, W), mm(W, E)
-        FWE = mm(FW, E)
-        I_FWE = I2 + FWE
-        KR, KL = self.K_right, self.K_left
-        T11 = mm(KR, I_FWE) + mm(KL, FWE)
-        T12 = -mm(KR + KL, FW)
-        T21 = -(mm(KR, mm(E, I_FWE)) + mm(KL, WE))
-        T22 = mm(KR, mm(E, FW)) + mm(KL, W)
-        out = np.concatenate([np.concatenate([T11, T12], axis=1), np.concatenate([T21, T22], axis=1)], axis=0)
+        W = solve2(I2 - mm(E, F), I2)  # W = (I - E F)^-1, so E F W = W E F = W - I
+        FW = mm(F, W)
+        WE_FWE = mm(np.concatenate([W, FW], axis=0), E)  # [W E; F W E]
+        KR = self.K_right
+        # with S = K_right + K_left and E (I + F W E) = W E: T11 = KR + S F W E, T12 = -S F W,
+        # T21 = -S W E, T22 = S W - KR; the four products with S in one (5 products instead of 12)
+        SP = mm(KR + self.K_left, np.concatenate([WE_FWE[2:], FW, WE_FWE[:2], W], axis=1))
+        out = np.concatenate([np.concatenate([KR + SP[:, 0:2], -SP[:, 2:4]], axis=1),
+                              np.concatenate([-SP[:, 4:6], SP[:, 6:8] - KR], axis=1)], axis=0)
         self._stretch_cache[n] = out
         return out
 
