@@ -173,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         Arguments (default: ``sys.argv[1:]``).
     """
     ap = argparse.ArgumentParser(description="Time freqsolver.solve and the paper study.")
-    ap.add_argument("--quick", action="store_true", help="few repeats (a smoke run, noisy medians)")
+    ap.add_argument("--quick", action="store_true", help="few repeats (a smoke run; the target line keeps 15)")
     args = ap.parse_args(argv)
     rep_solve, rep_study, rep_lin = (5, 2, 3) if args.quick else (15, 5, 7)
 
@@ -189,13 +189,14 @@ def main(argv: list[str] | None = None) -> int:
     from freqsolver import tune_allocator
 
     tuned = tune_allocator()
-    t_whole = median_time(lambda: whole_job(system), rep_solve, warmup=2)
+    # the target line gets 15 repeats even in --quick (0.3 s): a median of 5 moved by 10-20 % between runs
+    t_whole = median_time(lambda: whole_job(system), max(rep_solve, 15), warmup=2)
     c_whole = median_time(lambda: whole_job(system), rep_solve, clock=time.process_time)
     t_solve = median_time(lambda: solve(system, speed_kmh=250, f=F), rep_solve, warmup=2)
     t_table = median_time(lambda: solve(system, speed_kmh=250, f=F).table(), rep_solve)
     t_indep = median_time(lambda: solve(system, speed_kmh=250, f=F, coupling="independent"), rep_solve)
     split = cost_split(system, rep_solve)
-    print(f"\nbaseline, 250 km/h, {F.size} frequencies 0.2-100 Hz (median of {rep_solve}; "
+    print(f"\nbaseline, 250 km/h, {F.size} frequencies 0.2-100 Hz (median of {max(rep_solve, 15)} for the first line, {rep_solve} for the others; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs):")
     print(f"  solve + psd() of all {len(ALL_CHANNELS)} channels {t_whole * 1e3:6.2f} ms   target <= "
           f"{TARGET_BASELINE_S * 1e3:.0f} ms  {verdict(t_whole, TARGET_BASELINE_S)}"
