@@ -16,7 +16,7 @@ The worker is forked (:mod:`concurrent.futures` with the ``fork`` start
 method), so it inherits the log already in memory: a
 :class:`~timesim.mcaplog.SignalLog` is not picklable and reading it again
 would cost the worker 0.45 s. Where forking is not safe or not possible
-(no ``fork`` start method, one CPU, or other Python threads in this process,
+(not Linux, one CPU, or other Python threads in this process,
 e.g. inside a Dask worker; or rerun already imported) :class:`RecordingJob` writes the whole recording
 in this process at :meth:`RecordingJob.close`, with the same content.
 """
@@ -43,13 +43,15 @@ _args = None  # (log, path, kwargs), set by _init in the forked child
 def can_fork() -> bool:
     """True when a forked worker can run beside this process.
 
-    Needs the ``fork`` start method, at least two CPUs available to this
+    Needs Linux with the ``fork`` start method, at least two CPUs available to this
     process, no other Python thread (forking a threaded process can copy a
     lock another thread holds; native BLAS threads are fork-safe) and rerun
     not imported yet: then its native threads cannot be running, and the
     import, which is what the worker saves, is still to be paid.
     """
-    if "fork" not in multiprocessing.get_all_start_methods() or "rerun" in sys.modules:
+    # Linux only: macOS offers fork but its system libraries (Accelerate, which numpy may use) are not fork-safe
+    if (not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods()
+            or "rerun" in sys.modules):
         return False
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return cpus >= 2 and threading.active_count() == 1

@@ -28,9 +28,9 @@ from verify.overlap import RecordingJob, can_fork
 
 from .test_rerunlog import PNG_A, PNG_B, Readback
 
-CAN_FORK_HERE = ("fork" in multiprocessing.get_all_start_methods()
+CAN_FORK_HERE = (sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
                  and len(os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)) >= 2)
-needs_fork = pytest.mark.skipif(not CAN_FORK_HERE, reason="no fork start method or a single CPU: the recording is "
+needs_fork = pytest.mark.skipif(not CAN_FORK_HERE, reason="not Linux, or a single CPU: the recording is "
                                                           "always written in-process here")
 IMAGES = {"fixed/contact1.force": PNG_A, "fixed/carbody.bounce.acc": PNG_B}
 TEXTS = {"summary": "# Summary\n\nall bands pass"}
