@@ -270,13 +270,23 @@ def compare_logs(logs: dict, system: System, speed: float, *, f_range=(1.0, 80.0
             sig = [x for x in rows if x["significant"]]
             pred = (f" (moving frame / stationary there: {10 * math.log10(rows[i]['predicted']):+.1f} dB)"
                     if "predicted" in rows[i] else "")
+            # a band differs by chance with probability 1 - confidence: say how many that makes, and which
+            # significant bands the moving frame does not predict (its prediction outside the interval)
+            chance = f"; {len(rows) * alpha:.1g} expected by chance at {confidence:.0%}"
+            explained = ""
+            if all("predicted" in x for x in rows):
+                inside = [x["ci_lo"] <= x["predicted"] <= x["ci_hi"] for x in rows]
+                odd = [x["fc"] for x, ok in zip(rows, inside) if not ok]
+                explained = (f"; the moving frame's prediction lies inside the interval in {sum(inside)} of "
+                             f"{len(rows)} bands" + (f" (not at {', '.join(f'{fc:.3g}' for fc in odd[:4])}"
+                                                      f"{' ...' if len(odd) > 4 else ''} Hz)" if odd else ""))
             if sig:
                 rng_txt = f"{min(x['fc'] for x in sig):.3g}-{max(x['fc'] for x in sig):.3g} Hz"
-                statement = (f"moving differs from fixed in {len(sig)} of {len(rows)} bands ({rng_txt}); "
-                             f"largest departure {db[i]:+.1f} dB at {rows[i]['fc']:.3g} Hz{pred}")
+                statement = (f"moving differs from fixed in {len(sig)} of {len(rows)} bands ({rng_txt}{chance}); "
+                             f"largest departure {db[i]:+.1f} dB at {rows[i]['fc']:.3g} Hz{pred}{explained}")
             else:
                 statement = (f"no band differs significantly; largest departure {db[i]:+.1f} dB at "
-                             f"{rows[i]['fc']:.3g} Hz{pred}")
+                             f"{rows[i]['fc']:.3g} Hz{pred}{explained}")
             mvf[name] = {"bands": rows, "max_departure_db": float(db[i]), "at_hz": float(rows[i]["fc"]),
                          "statement": statement}
     return {"modes": modes, "spectra": spectra, "moving_vs_fixed": mvf, "timings": timings, "ne": ne}

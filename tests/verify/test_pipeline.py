@@ -86,6 +86,13 @@ def test_outputs_exist_and_are_consistent(short_run):
     # each band carries the solvers' prediction of the same ratio: trailing wheel at 50 Hz, 0.158 (-8 dB)
     b50 = next(b for b in mvf["contact4.force"]["bands"] if abs(b["fc"] - 50.1) < 0.1)
     assert 0.1 < b50["predicted"] < 0.25 and "moving frame / stationary there" in mvf["contact4.force"]["statement"]
+    # the statement says how many bands the moving frame explains and how many differences chance allows
+    for ch in ("contact1.force", "contact4.force", "carbody.bounce.acc"):
+        st, bands = mvf[ch]["statement"], mvf[ch]["bands"]
+        n_in = sum(b["ci_lo"] <= b["predicted"] <= b["ci_hi"] for b in bands)
+        assert f"prediction lies inside the interval in {n_in} of {len(bands)} bands" in st, st
+        if any(b["significant"] for b in bands):
+            assert f"{len(bands) * 0.01:.1g} expected by chance at 99%" in st, st
     for key in ("freqsolver", "timesim_fixed", "read", "welch", "compare", "report", "rrd"):
         assert key in summary["timings_s"], key
 
