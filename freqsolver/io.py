@@ -35,7 +35,20 @@ from .channels import parse, psd_unit, unit
 from .errors import ModelInputError
 from .result import RandomResponse
 
-__all__ = ["write_csv", "write_lines_csv", "read_csv", "atomic_write_bytes", "atomic_write_text", "write_png"]
+__all__ = ["write_csv", "write_lines_csv", "read_csv", "atomic_write_bytes", "atomic_write_text", "write_png",
+           "part_path"]
+
+
+def part_path(path: str | Path) -> Path:
+    """``<path>.part``: the file a streaming writer (MCAP log, Rerun recording) fills and renames to ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The final file.
+    """
+    path = Path(path)
+    return path.with_name(path.name + ".part")
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:

@@ -43,6 +43,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from freqsolver import channels as vocab
+from freqsolver.io import part_path
 
 from .preview import PreviewEncoder
 from .signalblock import SCHEMA_NAME, decode_block, encode_block, signal_block_class, signal_block_schema
@@ -218,7 +219,7 @@ class SignalLogWriter:
         run.setdefault("wall_start", _now())
 
         self._path = Path(path)
-        self._part = self._path.with_name(self._path.name + ".part")
+        self._part = part_path(self._path)
         self._closed = False
         self._finished = False
         try:

@@ -34,6 +34,8 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Mapping
 
+from freqsolver.io import part_path
+
 __all__ = ["RecordingJob", "can_fork"]
 
 _writer = None  # the worker's RecordingWriter, made by _start in the forked child
@@ -137,7 +139,7 @@ class RecordingJob:
                 self._pool.shutdown(wait=True, cancel_futures=True)
                 self._pool = None
         if not self._closed:
-            self.path.with_name(self.path.name + ".part").unlink(missing_ok=True)
+            part_path(self.path).unlink(missing_ok=True)
 
     def close(self, *, psd_images: Mapping[str, bytes] | None = None, texts: Mapping[str, str] | None = None,
               active_tab: str | None = None) -> Path:
