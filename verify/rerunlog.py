@@ -111,6 +111,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from freqsolver import channels as vocab
+from freqsolver.io import part_path
 
 __all__ = ["write_recording", "RecordingWriter", "view", "Geometry", "TrackStatics", "track_statics", "anim_stride", "TIMELINE"]
 
@@ -393,6 +394,12 @@ def _log_signals(rec: rr.RecordingStream, log, series: Mapping[str, list[tuple[s
                              columns=rr.Scalars.columns(scalars=vals))
 
 
+def _pitched(dx: float, dz: float, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, z) of the body point (dx, dz) turned by :func:`_pitch_quaternions` (angles,), each (angles,)."""
+    c, s = np.cos(angles), np.sin(angles)
+    return dx * c - dz * s, dx * s + dz * c
+
+
 def _pitch_quaternions(angles: np.ndarray) -> np.ndarray:
     """xyzw quaternions for a nose-up pitch (front, +x, goes up): rotation about y by -angle."""
     h = -0.5 * angles
@@ -562,14 +569,15 @@ def _log_vehicle(rec, log, geo: Geometry, scene: _Scene) -> dict[str, int]:
     frames = {}
     E, rate = scene.E, scene.rate
     R = geo.radius
-    poses: dict = {}  # part -> (nominal pose [m], sample indices, drawn translation (m, 3), drawn pitch (m,), (t0, dt) [ns])
+    nominal: dict = {}  # part -> nominal pose [m]
+    motion: dict = {}  # animated part -> (sample indices, drawn translation (m, 3), drawn pitch (m,), (t0, dt) [ns])
     for part, (centre, half, color) in geo.parts().items():
         path = _entity("scene", "vehicle", part)
         wheel = part.startswith("wheelset")
         j = int(part[-1]) - 1 if wheel else None
         z_static = scene.statics.w0_wheels[j] * scene.Et if wheel else scene.vehicle_drop
-        poses[part] = (centre + np.array([0.0, 0.0, z_static]), None, np.zeros((1, 3)), np.zeros(1), None)
-        rec.log(path, rr.Transform3D(translation=poses[part][0]), static=True)
+        nominal[part] = centre + np.array([0.0, 0.0, z_static])
+        rec.log(path, rr.Transform3D(translation=nominal[part]), static=True)
         if wheel:  # two wheels and the axle, axis along y
             rec.log(path + "/body", rr.Cylinders3D(
                 lengths=[0.14, 0.14, 2 * _GAUGE_HALF], radii=[R, R, 0.09],
@@ -604,7 +612,7 @@ def _log_vehicle(rec, log, geo: Geometry, scene: _Scene) -> dict[str, int]:
         if not wheel:
             theta = E * fr.values[:, 1]
             cols["quaternion"] = _pitch_quaternions(theta)
-        poses[part] = (poses[part][0], idx, trans, theta, (fr.t0_ns, fr.dt_ns))
+        motion[part] = (idx, trans, theta, (fr.t0_ns, fr.dt_ns))
         rec.send_columns(path + "/body", indexes=[_time_column(fr.t0_ns, fr.dt_ns, idx)],
                          columns=rr.Transform3D.columns(**cols))
         frames[part] = m
@@ -629,7 +637,7 @@ def _log_vehicle(rec, log, geo: Geometry, scene: _Scene) -> dict[str, int]:
                          .partition([4] * m))
         frames["forces"] = m
         scene.force_scale = f_scale
-    frames.update(_log_suspension(rec, log, geo, poses))
+    frames.update(_log_suspension(rec, geo, nominal, motion))
     return frames
 
 
@@ -647,30 +655,26 @@ def _spring_points(a: np.ndarray, b: np.ndarray, turns: int = 4, width: float = 
     return pts
 
 
-def _log_suspension(rec, log, geo: Geometry, poses: dict) -> dict[str, int]:
+def _log_suspension(rec, geo: Geometry, nominal: dict, motion: dict) -> dict[str, int]:
     """Secondary (bogie frame to car floor) and primary (axle box to bogie frame) springs between the drawn bodies.
 
     Each end rides on its body: nominal pose + the body's drawn translation + its drawn pitch about its centre,
     the same transform the viewer applies to the body itself, so the springs stretch and tilt with the motion.
     """
     parts = geo.parts()
-    timed = [p[1] for p in poses.values() if p[1] is not None]
-    bases = {p[4] for p in poses.values()}
-    n = min((i.size for i in timed), default=0)
-    animated = (len(timed) == len(poses) and len(bases) == 1 and n > 0
-                and all(np.array_equal(i[:n], timed[0][:n]) for i in timed))
+    idxs = [m[0] for m in motion.values()]
+    n = min((i.size for i in idxs), default=0)
+    # animated when every body moves on one time base and the same frames (the wheels may stop earlier)
+    animated = (len(motion) == len(nominal) and n > 0 and len({m[3] for m in motion.values()}) == 1
+                and all(np.array_equal(i[:n], idxs[0][:n]) for i in idxs))
     if not animated:
         n = 1
 
     def world(part: str, local) -> np.ndarray:
         """The drawn position of the body-fixed point ``local`` (relative to the part's centre) per frame, (n, 3)."""
-        p0, _idx, trans, theta, _base = poses[part]
-        tr = trans[:n] if animated else np.zeros((1, 3))
-        th = theta[:n] if animated else np.zeros(1)
-        dx, dy, dz = local
-        c, s = np.cos(th), np.sin(th)  # nose-up pitch: rotation about y by -theta (_pitch_quaternions)
-        return np.stack([p0[0] + tr[:, 0] + dx * c - dz * s, p0[1] + tr[:, 1] + dy + 0 * th,
-                         p0[2] + tr[:, 2] + dx * s + dz * c], axis=-1)
+        _idx, tr, th, _base = motion[part] if animated else (None, np.zeros((1, 3)), np.zeros(1), None)
+        x, z = _pitched(local[0], local[2], th[:n])
+        return nominal[part] + tr[:n] + np.stack([x, np.full_like(x, local[1]), z], axis=-1)
 
     cb_c, cb_half, _ = parts["carbody"]
     springs = []
@@ -693,9 +697,9 @@ def _log_suspension(rec, log, geo: Geometry, poses: dict) -> dict[str, int]:
     if not animated:
         rec.log(path, rr.LineStrips3D.from_fields(strips=list(pts[0])), static=True)
         return {}
-    (t0_ns, dt_ns), = bases
+    t0_ns, dt_ns = next(iter(motion.values()))[3]
     k = pts.shape[1]
-    rec.send_columns(path, indexes=[_time_column(t0_ns, dt_ns, timed[0][:n])],
+    rec.send_columns(path, indexes=[_time_column(t0_ns, dt_ns, idxs[0][:n])],
                      columns=rr.LineStrips3D.columns(strips=pts.reshape(n * k, -1, 3)).partition([k] * n))
     return {"suspension": n}
 
@@ -1008,20 +1012,23 @@ def write_recording(log, path, *, psd_images: Mapping[str, bytes] | None = None,
         ``max_anim_rate_hz``, an image that is not PNG/JPEG, a text named
         ``"recording"`` or an unknown ``active_tab``.
     """
-    texts = dict(texts or {})
-    images = {str(k): bytes(v) for k, v in (psd_images or {}).items()}
-    _check_extras(images, texts)
+    images, texts, _media = _extras(psd_images, texts)  # checked before any data is written
     writer = RecordingWriter(log, path, exaggeration=exaggeration, track_exaggeration=track_exaggeration,
                              max_anim_rate_hz=max_anim_rate_hz, application_id=application_id,
                              active_tabs=(active_tab, bool(images)))
     return writer.close(psd_images=images, texts=texts, active_tab=active_tab)
 
 
-def _check_extras(images: Mapping[str, bytes], texts: Mapping[str, str]) -> dict[str, str]:
-    """Media type per image; ValueError for an image that is not PNG/JPEG or a text named "recording"."""
+def _extras(psd_images, texts) -> tuple[dict[str, bytes], dict[str, str], dict[str, str]]:
+    """The images and texts as plain dicts, and each image's media type.
+
+    ValueError for an image that is not PNG/JPEG or a text named "recording".
+    """
+    texts = dict(texts or {})
+    images = {str(k): bytes(v) for k, v in (psd_images or {}).items()}
     if "recording" in texts:
         raise ValueError("texts: the name 'recording' is reserved for the recording's own description")
-    return {k: _media_type(k, v) for k, v in images.items()}
+    return images, texts, {k: _media_type(k, v) for k, v in images.items()}
 
 
 class RecordingWriter:
@@ -1056,7 +1063,7 @@ class RecordingWriter:
 
             log = read_log(log)
         self.path = Path(path)
-        self._part = self.path.with_name(self.path.name + ".part")
+        self._part = part_path(self.path)
         self._log = log
         self._geo = Geometry.from_toml(log.metadata.get("system_toml"))
         self._series = _series_entities(log)
@@ -1093,9 +1100,7 @@ class RecordingWriter:
         """
         rec = self._rec
         try:
-            texts = dict(texts or {})
-            images = {str(k): bytes(v) for k, v in (psd_images or {}).items()}
-            media = _check_extras(images, texts)
+            images, texts, media = _extras(psd_images, texts)
             psd_paths = [(n, _named_entity("psd", n)) for n in images]
             note_paths = [("recording", _entity("notes", "recording"))] + [(n, _named_entity("notes", n))
                                                                           for n in texts]
