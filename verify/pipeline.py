@@ -473,15 +473,14 @@ def finish(out_dir: Path, system: System, speed: float, seed, method: str, cmp: 
     logs : dict of str to SignalLog, optional
         The logs already read (saves reading them again for the recording).
     """
-    from contextlib import nullcontext
-
     from .overlap import RecordingJob
 
-    modes = cmp["modes"]
-    sources = (dict(logs) if logs else {m: out_dir / modes[m]["mcap"] for m in modes}) if rrd else {}
-    main_mode = "fixed" if "fixed" in sources else next(iter(sources), None)
+    if not rrd:
+        return _finish(out_dir, system, speed, seed, method, cmp, runs, None, timings, paper)
+    sources = dict(logs) if logs else {m: out_dir / cmp["modes"][m]["mcap"] for m in cmp["modes"]}
+    source = sources["fixed"] if "fixed" in sources else next(iter(sources.values()))
     # started first: its worker imports rerun on the other core while this process writes and draws the report
-    with RecordingJob(sources[main_mode], out_dir / "recording.rrd") if rrd else nullcontext() as recording:
+    with RecordingJob(source, out_dir / "recording.rrd") as recording:
         return _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings, paper)
 
 

@@ -48,6 +48,8 @@ import numpy as np
 
 from freqsolver import channels as vocab
 
+from .bands import nominal_frequency
+
 __all__ = [
     "new_figure", "reset_axes", "PngRenderer", "psd_comparison", "band_ratio_plot", "moving_vs_fixed_plot",
     "figure_png",
@@ -418,8 +420,6 @@ def band_ratio_plot(bands: Sequence[Mapping], *, channel: str, mode: str, ax=Non
         if (~ok).any():
             _intervals(ax, fc[~ok], r[~ok], lo[~ok], hi[~ok], marker=marker, colour=_FAIL_COLOUR, ms=5, lw=1.3,
                        mfc="white", label=f"{mode}: FAILED (1 outside interval)")
-            from .bands import nominal_frequency
-
             # nominal band names ("12.5", not "12.5893 Hz"; the axis gives the unit); neighbouring
             # failed bands (third octaves lie ~5 mm apart) alternate between two heights so they do not overlap
             tops = np.where(np.isfinite(hi[~ok]), hi[~ok], r[~ok])
