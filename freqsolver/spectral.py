@@ -1,4 +1,5 @@
-"""Spectral integration and bands: one home for what the result, comfort, sweep and audit modules share.
+"""Spectral integration, bands and the geometric filter: one home for what the result, comfort, sweep,
+audit, report and paper modules share.
 
 A leaf module (numpy and the error type only), so that every floor above can use it without an
 import circle (``result`` <-> ``comfort`` before).
@@ -12,7 +13,7 @@ import numpy as np
 
 from .errors import ModelInputError
 
-__all__ = ["band_integral", "third_octave"]
+__all__ = ["band_integral", "third_octave", "valley_frequencies"]
 
 
 def band_integral(f: np.ndarray, y: np.ndarray, band: tuple[float, float] | None) -> np.ndarray:
@@ -58,3 +59,55 @@ def third_octave(f_lo: float, f_hi: float) -> np.ndarray:
     fc = 1000.0 * 10.0 ** (k / 10)
     fc = fc[(fc >= f_lo * (1 - 1e-9)) & (fc <= f_hi * (1 + 1e-9))]
     return np.stack([fc, fc * 10 ** (-1 / 20), fc * 10 ** (1 / 20)], axis=1)
+
+
+def valley_frequencies(spacing: float, speed: float, motion: str, *, count: int | None = None,
+                       f_max: float | None = None) -> np.ndarray:
+    """Geometric-filter valleys [Hz]: where two inputs ``spacing`` apart cancel (paper Section 3.3).
+
+    Two equal inputs a distance L apart, seen at speed v, are a delay L/v
+    apart. Their sum (the bounce of a body resting on both) vanishes at
+    f = (2i-1) v / (2 L), i = 1, 2, ...; their difference (its pitch) at
+    f = j v / L, j = 1, 2, ... With L = lc (bogie pivot spacing) these are
+    the car body's valleys, with L = lt (wheelbase) the bogies'
+    (docs/conventions.md).
+
+    Parameters
+    ----------
+    spacing : float
+        L, the distance between the two inputs [m], > 0.
+    speed : float
+        v, the running speed [m/s], > 0.
+    motion : {"bounce", "pitch"}
+        Which combination of the two inputs.
+    count : int, optional
+        Return the first ``count`` valleys.
+    f_max : float, optional
+        Return the valleys up to ``f_max`` [Hz] (inclusive); used when
+        ``count`` is None. One of the two is required.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Valley frequencies [Hz], increasing.
+
+    Raises
+    ------
+    ModelInputError
+        For a spacing or speed that is not positive, an unknown motion, or
+        neither ``count`` nor ``f_max``.
+    """
+    length, v = float(spacing), float(speed)
+    if not (math.isfinite(length) and length > 0):
+        raise ModelInputError("spacing", spacing, "a positive distance in m")
+    if not (math.isfinite(v) and v > 0):
+        raise ModelInputError("speed", speed, "a positive speed in m/s")
+    if motion not in ("bounce", "pitch"):
+        raise ModelInputError("motion", motion, "'bounce' or 'pitch'")
+    if count is None and f_max is None:
+        raise ModelInputError("count", count, "a number of valleys, or f_max")
+    n = int(count) if count is not None else int(f_max * length / v) + 2
+    k = np.arange(1, n + 1)
+    # the expressions as written above, in this order: the valleys stay bit-identical to the former copies
+    freqs = (2 * k - 1) * v / (2 * length) if motion == "bounce" else k * v / length
+    return freqs if count is not None else freqs[freqs <= f_max]

@@ -48,6 +48,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from freqsolver.spectral import valley_frequencies
 from freqsolver.channels import unit
 from freqsolver.study import STUDY_ORDER
 
@@ -299,10 +300,10 @@ def _valleys(veh, v: float) -> dict[str, tuple[str, list[float]]]:
     """Predicted geometric-filter valleys (paper Section 3.3) per channel group [Hz]."""
     lc, lt = veh.lc, veh.lt
     return {
-        "carbody_bounce": ("carbody.bounce.acc", [(2 * i - 1) * v / (2 * lc) for i in (1, 2, 3)]),
-        "carbody_pitch": ("carbody.pitch.acc", [j * v / lc for j in (1, 2, 3)]),
-        "bogie_bounce": ("bogie1.bounce.acc", [(2 * i - 1) * v / (2 * lt) for i in (1, 2)]),
-        "bogie_pitch": ("bogie1.pitch.acc", [j * v / lt for j in (1, 2)]),
+        "carbody_bounce": ("carbody.bounce.acc", valley_frequencies(lc, v, "bounce", count=3).tolist()),
+        "carbody_pitch": ("carbody.pitch.acc", valley_frequencies(lc, v, "pitch", count=3).tolist()),
+        "bogie_bounce": ("bogie1.bounce.acc", valley_frequencies(lt, v, "bounce", count=2).tolist()),
+        "bogie_pitch": ("bogie1.pitch.acc", valley_frequencies(lt, v, "pitch", count=2).tolist()),
     }
 
 
@@ -398,7 +399,7 @@ def _build(runs: _Runs) -> list[Claim]:
     lt = ref.system.vehicle.lt
     r200 = runs.at_speed(200.0)
     peak = lambda r: float(r.f[np.argmax(r.psd(FORCE))])
-    valley = lambda r: 3 * r.speed / (2 * lt)
+    valley = lambda r: float(valley_frequencies(lt, r.speed, "bounce", count=2)[1])  # 3 v / (2 lt)
     cb = np.array([_centroid(r, BOGIE) for r in runs.runs["speed"]])
     d250, d200 = abs(valley(ref) - peak(ref)), abs(valley(r200) - peak(r200))
     b.add("speed.bogie_centroid_dip_is_geometric_filter", "4.1; 3.3",

@@ -40,6 +40,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from freqsolver import channels as vocab
+from freqsolver import spectral
 from freqsolver.io import atomic_write_text
 
 __all__ = [
@@ -178,7 +179,7 @@ def valley_frequencies(channel: str, speed_kmh: float, lc: float | None, lt: flo
 
     Car-body bounce: (2i−1) v / (2 lc); car-body pitch: j v / lc; bogie
     bounce: (2i−1) v / (2 lt); bogie pitch: j v / lt (docs/conventions.md §10),
-    with v the speed in m/s.
+    with v the speed in m/s (:func:`freqsolver.spectral.valley_frequencies`).
 
     Parameters
     ----------
@@ -209,17 +210,13 @@ def valley_frequencies(channel: str, speed_kmh: float, lc: float | None, lt: flo
         return None
     if length is None or not speed_kmh or speed_kmh <= 0 or length <= 0:
         return None
-    v = float(speed_kmh) / 3.6
-    n = int(f_max * length / v) + 2
     if motion == "bounce":
-        freqs = [(2 * i - 1) * v / (2 * length) for i in range(1, n + 1)]
         label = f"valleys (2i−1)v/(2{sym})"
     elif motion == "pitch":
-        freqs = [j * v / length for j in range(1, n + 1)]
         label = f"valleys j·v/{sym}"
     else:
         return None
-    return {label: [x for x in freqs if x <= f_max]}
+    return {label: spectral.valley_frequencies(length, float(speed_kmh) / 3.6, motion, f_max=f_max).tolist()}
 
 
 # --------------------------------------------------------------------------- figures

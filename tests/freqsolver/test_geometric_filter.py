@@ -13,18 +13,20 @@ import numpy as np
 import pytest
 
 from freqsolver import solve
+from freqsolver.spectral import valley_frequencies
 
 VALLEY_RTOL = 5e-3
 
 
 def _valleys(lc, lt, v):
+    vf = valley_frequencies
     return {
-        "carbody.bounce.acc": [(2 * i - 1) * v / (2 * lc) for i in (1, 2, 3)],
-        "carbody.pitch.acc": [j * v / lc for j in (1, 2, 3)],
-        "bogie1.bounce.acc": [(2 * i - 1) * v / (2 * lt) for i in (1, 2)],
-        "bogie1.pitch.acc": [j * v / lt for j in (1, 2)],
-        "bogie2.bounce.acc": [(2 * i - 1) * v / (2 * lt) for i in (1, 2)],
-        "bogie2.pitch.acc": [j * v / lt for j in (1, 2)],
+        "carbody.bounce.acc": vf(lc, v, "bounce", count=3),
+        "carbody.pitch.acc": vf(lc, v, "pitch", count=3),
+        "bogie1.bounce.acc": vf(lt, v, "bounce", count=2),
+        "bogie1.pitch.acc": vf(lt, v, "pitch", count=2),
+        "bogie2.bounce.acc": vf(lt, v, "bounce", count=2),
+        "bogie2.pitch.acc": vf(lt, v, "pitch", count=2),
     }
 
 
@@ -57,3 +59,36 @@ def test_rear_bogie_lags_front_bogie(baseline):
     ratio = res.transfer("bogie2.bounce") / res.transfer("bogie1.bounce")
     expected = np.exp(-1j * 2 * np.pi * f * baseline.vehicle.lc / v)
     assert np.all(np.abs(ratio - expected) < 1e-3), (ratio, expected)
+
+
+def test_valley_closed_form_on_the_baseline_spacings():
+    # data/vehicle_xu2016.toml: lt = 2.5 m (wheelbase), lc = 17.5 m (bogie pivots). At 250 km/h,
+    # v = 69.444 m/s; pitch valleys f_j = j v / L, bounce valleys f_i = (2i - 1) v / (2 L):
+    # v / lt = 27.7778 Hz, v / lc = 3.96825 Hz (computed by hand from the closed form).
+    import tomllib
+    from pathlib import Path
+
+    import freqsolver
+
+    geo = tomllib.loads((Path(freqsolver.__file__).parent.parent / "data" / "vehicle_xu2016.toml")
+                        .read_text(encoding="utf-8"))
+    lc, lt = geo["geometry"]["lc"], geo["geometry"]["lt"]
+    assert (lc, lt) == (17.5, 2.5)
+    v = 250 / 3.6
+    assert valley_frequencies(lt, v, "pitch", count=1)[0] == pytest.approx(27.7778, rel=2e-6)
+    assert valley_frequencies(lc, v, "pitch", count=1)[0] == pytest.approx(3.96825, rel=2e-6)
+    np.testing.assert_allclose(valley_frequencies(lt, v, "bounce", count=3), [13.8889, 41.6667, 69.4444], rtol=5e-6)
+    # up to f_max inclusive: 27.78, 55.56, 83.33 Hz below 90 Hz, none below 27 Hz
+    np.testing.assert_allclose(valley_frequencies(lt, v, "pitch", f_max=90.0), [27.7778, 55.5556, 83.3333], rtol=5e-6)
+    assert valley_frequencies(lt, v, "pitch", f_max=27.0).size == 0
+
+
+@pytest.mark.parametrize("kw,field", [({"spacing": 0.0}, "spacing"), ({"speed": -1.0}, "speed"),
+                                      ({"motion": "roll"}, "motion"), ({"count": None, "f_max": None}, "count")])
+def test_valley_bad_input_names_the_field(kw, field):
+    from freqsolver.errors import ModelInputError
+
+    args = {"spacing": 2.5, "speed": 69.4, "motion": "pitch", "count": 2} | kw
+    with pytest.raises(ModelInputError) as e:
+        valley_frequencies(args.pop("spacing"), args.pop("speed"), args.pop("motion"), **args)
+    assert e.value.field == field
