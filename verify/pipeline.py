@@ -544,13 +544,13 @@ def _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings,
     write_outputs(out_dir, summary, cmp["spectra"])
     timings["write"] = time.perf_counter() - t
     t = time.perf_counter()
-    from .report import build_report, psd_images
+    from .report import render_report
 
-    build_report(out_dir)
+    report = render_report(out_dir)  # its PSD figures go on to the recording
     timings["report"] = time.perf_counter() - t
     if recording is not None:
         t = time.perf_counter()
-        recording.close(psd_images=psd_images(out_dir), texts={"summary": summary_text(summary)})
+        recording.close(psd_images=report.psd_images, texts={"summary": summary_text(summary)})
         timings["rrd"] = time.perf_counter() - t  # what the recording added to this call's time
         if recording.background:
             timings["rrd_background"] = recording.worker_s  # the worker's own time, beside the report

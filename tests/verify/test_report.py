@@ -299,7 +299,9 @@ def test_metadata_timings_and_parameters(full_results):
     assert "75×" in plain and "85.7×" in plain
     assert "none, 0 s" in plain and "False" not in plain  # scipy's detrend=False, said in words
     # a missing value is a bare dash (a foreign log has no simulated time: it read "— s")
-    assert rep._qty(None, "s") == "—" and rep._qty(63.0, "s") == "63 s" and rep._qty(2000.0, "Hz", 4) == "2000 Hz"
+    from verify.templates import fmt_qty
+
+    assert fmt_qty(None, "s") == "—" and fmt_qty(63.0, "s") == "63 s" and fmt_qty(2000.0, "Hz", 4) == "2000 Hz"
 
 
 def test_moving_vs_fixed_in_numbers(full_results):
@@ -341,22 +343,23 @@ def test_build_is_atomic_and_repeatable(full_results):
 
 def test_psd_images_key_channels(full_results, monkeypatch):
     d, summary, _, _ = full_results
+    report = rep.render_report(d)  # the figures it drew come back with it: nothing to draw again for the recording
 
     def no_drawing(*a, **k):
-        raise AssertionError("psd_images drew again instead of serving build_report's figures")
+        raise AssertionError("the hand-over drew again")
 
-    rep.psd_images(d)  # drawn (or already cached by build_report if no other folder evicted it)
     monkeypatch.setattr(rep, "_render_psds", no_drawing)
-    imgs = rep.psd_images(d)  # the same folder and files again: served from the cache
+    imgs = dict(report.psd_images)
     monkeypatch.undo()
     want = {f"{m}/{c}" for m in ("fixed", "moving") for c in rep.KEY_CHANNELS}
     assert set(imgs) == want
     for name, png in imgs.items():
         w, h = _png_size(png)
         assert w >= 400 and h >= 200, name
-    # the report embeds exactly these images
-    text = (d / "report.html").read_text(encoding="utf-8")
+    # the report embeds exactly these images, and psd_images draws the same bytes afresh
+    text = report.path.read_text(encoding="utf-8")
     assert base64.b64encode(imgs["fixed/carbody.bounce.acc"]).decode() in text
+    assert rep.psd_images(d, ["carbody.bounce.acc"])["fixed/carbody.bounce.acc"] == imgs["fixed/carbody.bounce.acc"]
     # explicit channels, drawn fresh
     two = rep.psd_images(d, ["rail2.acc", "carbody.bounce.disp"])
     assert set(two) == {f"{m}/{c}" for m in ("fixed", "moving") for c in ("rail2.acc", "carbody.bounce.disp")}
