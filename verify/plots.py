@@ -316,7 +316,8 @@ def psd_comparison(f_ana, psd_ana, f, psd, ci_lo, ci_hi, *, channel: str, mode: 
         drawn_valleys = False
         ax.fill_between(f[ww], ci_lo[ww], ci_hi[ww], color="#1f5fa8", alpha=0.22, lw=0,
                         label=f"Welch {level}")
-        ax.plot(f[ww], psd[ww], color="#1f5fa8", lw=0.8, label="Welch estimate (timesim)")
+        # above the analytic line (zorder 2.5 > 2): where the two agree the thin estimate stays visible
+        ax.plot(f[ww], psd[ww], color="#1f5fa8", lw=0.8, zorder=2.5, label="Welch estimate (timesim)")
         if psd_moving is None:
             ax.plot(f_ana[wa], psd_ana[wa], color="black", lw=1.3, label="analytic (freqsolver)")
         else:
