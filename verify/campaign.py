@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import html
 import json
 import math
 import os
@@ -42,6 +41,7 @@ from freqsolver.errors import ModelInputError
 from freqsolver.io import atomic_write_bytes, atomic_write_text
 from freqsolver.params import check_keys, data_path, load_system, read_spec_file, system_from_tree
 
+from . import templates
 from .verdict import CHANNEL_FALSE_ALARM, binomial_ci  # binomial_ci re-exported: its home is verify.verdict
 from .validity import ROW_KEYS, first_failures, validity_html, validity_map, validity_rows
 
@@ -801,21 +801,10 @@ def aggregate(out: str | Path, campaign: Campaign) -> dict:
             "calibration": summary["calibration"], "departures": summary["departures"]}
 
 
-def _p(x: float) -> str:
-    """A proportion in percent: two decimals, or three significant digits below 1 % (a 1e-4 claim stays legible)."""
-    return f"{x:.2%}" if x == 0 or x >= 0.01 else f"{100 * x:.2g}%"
-
-
-def _pct(e: dict) -> str:
-    return f"{_p(e['rate'])} [{_p(e['ci'][0])}, {_p(e['ci'][1])}] ({e['k']}/{e['n']})"
-
-
-def _rate_table(title: str, rates: dict, pivot: bool = False) -> str:
-    """Pass rates as a table; ``pivot``: keys ``"<level> (<mode>)"`` as rows by level, a column per mode."""
+def _rate_table(title: str, rates: dict, pivot: bool = False) -> dict:
+    """Pass rates as a table's data; ``pivot``: keys ``"<level> (<mode>)"`` as rows by level, a column per mode."""
     if not pivot:
-        rows = "".join(f"<tr><td>{html.escape(str(k))}</td><td>{_pct(e)}</td></tr>" for k, e in rates.items())
-        return (f"<h3>{html.escape(title)}</h3><table><tr><th>{html.escape(title)}</th><th>pass rate [95 % CI]</th></tr>"
-                f"{rows}</table>")
+        return {"title": title, "modes": [""], "rows": [(str(k), [e]) for k, e in rates.items()]}
     cells: dict = {}
     modes: list = []
     for k, e in rates.items():
@@ -824,14 +813,7 @@ def _rate_table(title: str, rates: dict, pivot: bool = False) -> str:
         cells.setdefault(level, {})[mode] = e
         if mode not in modes:
             modes.append(mode)
-    head = "".join(f"<th>{html.escape(m)}: pass rate [95 % CI]</th>" for m in modes)
-    rows = "".join(f"<tr><td>{html.escape(lv)}</td>" + "".join(f"<td>{_pct(d[m])}</td>" if m in d else "<td></td>"
-                                                             for m in modes) + "</tr>" for lv, d in cells.items())
-    return f"<h3>{html.escape(title)}</h3><table><tr><th>{html.escape(title)}</th>{head}</tr>{rows}</table>"
-
-
-def _ci_text(ci) -> str:
-    return "needs &ge; 2 seeds" if not all(math.isfinite(x) for x in ci) else f"{ci[0]:.2%} &ndash; {ci[1]:.2%}"
+    return {"title": title, "modes": modes, "rows": [(lv, [d.get(m) for m in modes]) for lv, d in cells.items()]}
 
 
 _FIG_DPI = 130  # 6.4 in wide -> 832 px: the page's width at its 60em, legible labels
@@ -839,9 +821,7 @@ _FIG_DPI = 130  # 6.4 in wide -> 832 px: the page's width at its 60em, legible l
 _DEP_CHANNELS = ("contact1.force", "wheelset1.bounce.acc", "rail1.acc", "bogie1.bounce.acc", "carbody.bounce.acc")
 
 
-def _departure_png(dep: dict) -> str | None:
-    import base64
-
+def _departure_png(dep: dict) -> bytes | None:
     from .plots import figure_png, new_figure
 
     meas, pred = dep.get("measured", {}), dep.get("predicted", {})
@@ -862,27 +842,19 @@ def _departure_png(dep: dict) -> str | None:
     ax.set_ylabel("largest moving/fixed band departure [dB]")
     fig.subplots_adjust(top=0.74)
     ax.legend(fontsize=7, frameon=False, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2)  # above the data
-    return base64.b64encode(figure_png(fig, dpi=_FIG_DPI)).decode()
+    return figure_png(fig, dpi=_FIG_DPI)
 
 
-def _departure_table(dep: dict) -> str:
+def _departure_table(dep: dict) -> dict:
+    """Measured and predicted largest departure [dB] per channel (not .disp/.vel) and speed [km/h]."""
     meas, pred = dep.get("measured", {}), dep.get("predicted", {})
     names = [n for n in {**pred, **meas} if not n.endswith((".disp", ".vel"))]
     speeds = sorted({v for d in (*meas.values(), *pred.values()) for v in d})
-
-    def cell(n, v):
-        m, p = meas.get(n, {}).get(v), pred.get(n, {}).get(v)
-        txt = " / ".join("" if x is None else f"{x:+.1f}" for x in (m, p))
-        return f"<td>{txt}</td>"
-
-    head = "".join(f"<th>{v:g}</th>" for v in speeds)
-    rows = "".join(f"<tr><td>{html.escape(n)}</td>" + "".join(cell(n, v) for v in speeds) + "</tr>" for n in names)
-    return f"<table><tr><th>channel \\ km/h: measured / predicted [dB]</th>{head}</tr>{rows}</table>"
+    return {"speeds": [f"{float(v):g}" for v in speeds], "rows": [(n, [(meas.get(n, {}).get(v), pred.get(n, {}).get(v)) for v in speeds])
+                                       for n in names]}
 
 
-def _coverage_png(cal: dict) -> str | None:
-    import base64
-
+def _coverage_png(cal: dict) -> bytes | None:
     from .plots import figure_png, new_figure
 
     bands = cal.get("coverage", {}).get("bands")
@@ -910,106 +882,58 @@ def _coverage_png(cal: dict) -> str | None:
     ax.set_ylabel("coverage of the band interval")
     fig.subplots_adjust(top=0.82)
     ax.legend(fontsize=7, frameon=False, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2)  # above the data
-    return base64.b64encode(figure_png(fig, dpi=_FIG_DPI)).decode()
+    return figure_png(fig, dpi=_FIG_DPI)
 
 
-def _calibration_html(cal: dict, title: str) -> list[str]:
-    t, c, cov = cal["task"], cal["channel"], cal["coverage"]["all"]
-    parts = [f"<h2>{html.escape(title)}</h2>",
-             "<table><tr><th>quantity</th><th>empirical [95 % Clopper-Pearson] (k/n)</th><th>claim</th></tr>"
-             f"<tr><td>task verdict false-alarm rate</td><td>{_pct(t)}</td><td>&le; {_p(t['claim'])} "
-             "(channels &times; 1e-4, union bound)</td></tr>"
-             f"<tr><td>channel verdict false-alarm rate</td><td>{_pct(c)}</td><td>&le; {_p(c['claim'])}</td></tr>"
-             f"<tr><td>band interval coverage</td><td>{_pct(cov)}</td><td>{_p(cov['claim'])}</td></tr>"
-             f"<tr><td>band interval coverage, interval over seeds</td><td>{cov['rate']:.2%} "
-             f"[{_ci_text(cov['ci_by_seed'])}] ({cal['n_samples']} seeds)</td>"
-             f"<td>{_p(cov['claim'])}</td></tr></table>"
-             "<p>The channels and bands of one task, and the tasks of one seed (whatever the case or "
-             "speed), share one irregularity sample: the Clopper-Pearson intervals over channels, bands "
-             "and tasks assume independence and are optimistic; the interval over seeds (Student t of "
-             "the per-seed coverage) does not. "
-             f"{cal['n_tasks']} tasks, {cal['n_samples']} irregularity samples.</p>"]
-    png = _coverage_png(cal)
-    if png:
-        parts.append(f'<img alt="coverage per band" src="data:image/png;base64,{png}">')
-    rows = "".join(f"<tr><td>{float(fc):.3g}</td><td>{_pct(e)}</td><td>{_ci_text(e['ci_by_seed'])}</td>"
-                   f"<td>{_p(e['claim'])}</td></tr>" for fc, e in cal["coverage"]["bands"].items())
-    parts.append("<h3>Coverage per band</h3><table><tr><th>band centre [Hz]</th><th>coverage [95 % Clopper-Pearson] "
-                 f"(k/n)</th><th>95 % interval over seeds</th><th>claim</th></tr>{rows}</table>")
+def _calibration(cal: dict, title: str, anchor: str) -> dict:
+    """One verdict's calibration: false-alarm rates, coverage overall and per band, the lowest-coverage channels."""
     worst = sorted(cal["per_channel"].items(), key=lambda kv: kv[1]["coverage"]["rate"])[:10]
-    rows = "".join(f"<tr><td>{html.escape(n)}</td><td>{_pct(e['false_alarm'])}</td><td>{_pct(e['coverage'])}</td></tr>"
-                   for n, e in worst)
-    parts.append("<h3>Lowest-coverage channels</h3><table><tr><th>channel</th><th>false alarms</th>"
-                 f"<th>band coverage</th></tr>{rows}</table>")
-    return parts
+    return {"id": anchor, "title": title, "task": cal["task"], "channel": cal["channel"],
+            "coverage": cal["coverage"]["all"], "n_tasks": cal["n_tasks"], "n_samples": cal["n_samples"],
+            "png": _coverage_png(cal), "bands": [(float(fc), e) for fc, e in cal["coverage"]["bands"].items()],
+            "worst": worst}
 
 
-def _verdict_banner(s: dict) -> str:
+def _verdict(s: dict) -> dict:
     """The page's first word: how many tasks pass per mode, and whether every task finished."""
     rates = (s.get("pass_rate") or {}).get("mode") or {}
     n_pass = sum(e["k"] for e in rates.values())
     n = sum(e["n"] for e in rates.values())
     unfinished = s["n_tasks"] - s["finished"]
-    counts = "; ".join(f"{html.escape(m)}: {e['k']} of {e['n']} tasks pass" for m, e in rates.items())
-    if n and n_pass == n and not unfinished:
-        return f'<div class="banner pass"><strong>Every task passed</strong> &mdash; {counts}.</div>'
-    miss = f"; {unfinished} of {s['n_tasks']} tasks did not finish" if unfinished else ""
-    return (f'<div class="banner fail"><strong>{n - n_pass} of {n} finished tasks failed{miss}</strong> &mdash; '
-            f'{counts or "no task finished"}. In a calibration campaign (a correct model) every failure is a false '
-            'alarm: compare the rate with its claim below.</div>')
+    passed = bool(n) and n_pass == n and not unfinished
+    headline = ("every task passed" if passed else f"{n - n_pass} of {n} finished tasks failed".upper()
+                + (f", {unfinished} unfinished".upper() if unfinished else ""))
+    return {"passed": passed, "n": n, "n_failed": n - n_pass, "unfinished": unfinished, "headline": headline,
+            "counts": "; ".join(f"{m}: {e['k']} of {e['n']} tasks pass" for m, e in rates.items())}
+
+
+_CALIBRATIONS = (("calibration", "Calibration of the fixed-mode verdict (correct model: every failure is a false alarm)"),
+                 ("calibration_moving", "Calibration of the moving-mode verdict (against the moving-frame spectra; "
+                                        "same claims)"))
 
 
 def _html(s: dict, validity: str = "") -> str:
-    parts = [f"<h1>Campaign {html.escape(s['campaign'])}</h1>", _verdict_banner(s)]
-    if s.get("description"):
-        parts.append(f'<p class="note"><strong>About this campaign:</strong> {html.escape(s["description"])}</p>')
-    parts += [
-             f"<p>{s['finished']} of {s['n_tasks']} tasks finished; railvib {html.escape(s['version'])}; "
-             f"source {html.escape(s['source'])}. Median task wall time "
-             f"{(s['task_wall_s']['median'] or float('nan')):.1f} s.</p>"]
-    if s.get("analytic"):
-        parts.append("<p>Verdicts against: " + "; ".join(f"<b>{html.escape(m)}</b> logs &rarr; {html.escape(a)}"
-                                                          for m, a in sorted(s["analytic"].items())) + ".</p>")
-    parts.append("<h2>Pass rates</h2>")
-    for k, title in (("mode", "mode"), ("case", "case"), ("speed_kmh", "speed km/h")):
-        parts.append(_rate_table(title, s["pass_rate"][k], pivot=k != "mode"))
-    if s.get("lines"):
-        ln = s["lines"]
-        parts.append(f"<p>Sleeper-passing lines of the moving logs (fitted and subtracted before Welch; reported, "
-                     f"not part of the verdict): {_pct(ln)} of the fitted amplitudes inside their intervals, "
-                     f"{ln['tasks']} tasks.</p>")
+    """``campaign.html`` from the campaign summary (verify/templates/campaign.html); ``validity``: the validity
+    map's section, HTML from :func:`verify.validity.validity_html`."""
+    from markupsafe import Markup
+
     dep = s.get("departures") or {}
+    departures = None
     if dep.get("measured") or dep.get("predicted"):
-        parts.append("<h2>Moving vs fixed: largest band departure against speed</h2>"
-                     "<p>The physics, not a verdict: the moving vehicle's band powers against the fixed "
-                     "vehicle's. Measured: estimated band powers of the paired moving and fixed logs (same case, "
-                     "speed and seed; the moving log after its sleeper-passing lines are removed), the largest "
-                     "|dB| over the bands, mean over seeds. Predicted: the same of the moving-frame "
-                     "(freqsolver.moving) over the stationary (freqsolver.solve) analytic band powers.</p>")
-        png = _departure_png(dep)
-        if png:
-            parts.append(f'<img alt="departure vs speed" src="data:image/png;base64,{png}">')
-        parts.append(_departure_table(dep))
-    if validity:
-        parts.append(validity)
-    for key, title in (("calibration", "Calibration of the fixed-mode verdict (correct model: every failure is a "
-                                        "false alarm)"),
-                       ("calibration_moving", "Calibration of the moving-mode verdict (against the moving-frame "
-                                              "spectra; same claims)")):
-        cal = s.get(key) or {}
-        if cal.get("n_tasks"):
-            parts += _calibration_html(cal, title)
-    if s.get("console"):
-        rows = "".join(f"<tr><td>{n}</td><td><code>{html.escape(line)}</code></td></tr>" for line, n in s["console"].items())
-        parts.append("<h2>Solver messages</h2><p>Lines the tasks' simulations printed (captured on the workers; "
-                     "each task's own in <code>tasks/&lt;key&gt;.json</code>, <code>console</code>).</p>"
-                     f"<table><tr><th>tasks</th><th>message</th></tr>{rows}</table>")
-    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse;margin:.5em 0}"
-             "td,th{border:1px solid #ccc;padding:2px 8px;text-align:left;white-space:nowrap}td code{white-space:normal}img{max-width:100%;display:block;margin:.5em 0}"
-             "td.ok{background:#dff0d8}td.bad{background:#f2dede}td.mixed{background:#fcf8e3}.note{color:#555}"
-             ".banner{padding:.6em 1em;border-radius:4px;margin:1em 0}.banner.pass{background:#dff0d8;border:1px solid #b2d8a4}"
-             ".banner.fail{background:#f2dede;border:1px solid #e0b4b4}"
-             "section#validity table{font-size:74%}section#validity th{white-space:normal;max-width:6.2em;"
-             "vertical-align:bottom}section#validity td{padding:1px 5px}")
-    return (f"<!doctype html><html><head><meta charset='utf-8'><title>campaign {html.escape(s['campaign'])}</title>"
-            f"<style>{style}</style></head><body>{''.join(parts)}</body></html>")
+        departures = {"png": _departure_png(dep), **_departure_table(dep)}
+    calibrations = [_calibration(s[k], title, k.replace("_", "-")) for k, title in _CALIBRATIONS
+                    if (s.get(k) or {}).get("n_tasks")]
+    nav = [("run", "Campaign"), ("pass-rates", "Pass rates")]
+    nav += [("departures", "Moving vs fixed")] if departures else []
+    nav += [("validity", "Validity map")] if validity else []
+    nav += [(c["id"], "Calibration, " + ("moving" if c["id"].endswith("moving") else "fixed")) for c in calibrations]
+    nav += [("console", "Solver messages")] if s.get("console") else []
+    return templates.render(
+        "campaign.html", title=f"Campaign {s['campaign']}", campaign=s["campaign"], nav=nav, verdict=_verdict(s),
+        description=s.get("description") or "", finished=s["finished"], n_tasks=s["n_tasks"], version=s["version"],
+        source=s["source"], median_s=s["task_wall_s"]["median"] or float("nan"),
+        analytic=sorted((s.get("analytic") or {}).items()),
+        rates=[_rate_table(title, s["pass_rate"][k], pivot=k != "mode")
+               for k, title in (("mode", "mode"), ("case", "case"), ("speed_kmh", "speed km/h"))],
+        lines=s.get("lines"), departures=departures, validity=Markup(validity), calibrations=calibrations,
+        console=list((s.get("console") or {}).items()))

@@ -343,12 +343,26 @@ def test_failing_task_keeps_its_log_passing_one_does_not(tmp_path, monkeypatch):
     assert bytes((logs / bad["log"]).read_bytes()) == memo["mcap"]  # the task's own log, not another
 
 
-def test_campaign_page_opens_with_its_verdict_and_its_own_description():
-    from verify.campaign import _verdict_banner, load_campaign
+def _page_summary(**kw) -> dict:
+    """The least campaign summary that campaign.html renders (what ``aggregate`` writes, no tasks' detail)."""
+    rate = {"k": 4, "n": 4, "rate": 1.0, "ci": [0.3976, 1.0]}
+    s = {"campaign": "smoke", "source": "smoke.toml", "version": "0.1.0", "description": "", "n_tasks": 4,
+         "finished": 4, "pass_rate": {"mode": {"fixed": rate}, "case": {"baseline (fixed)": rate},
+                                      "speed_kmh": {"250 (fixed)": rate}},
+         "task_wall_s": {"median": 11.6, "total": 46.4}}
+    return s | kw
 
-    ok = {"n_tasks": 4, "finished": 4, "pass_rate": {"mode": {"fixed": {"k": 4, "n": 4}}}}
-    assert "Every task passed" in _verdict_banner(ok) and "fixed: 4 of 4" in _verdict_banner(ok)
-    bad = {"n_tasks": 5, "finished": 4, "pass_rate": {"mode": {"fixed": {"k": 3, "n": 4}}}}
-    b = _verdict_banner(bad)
-    assert "1 of 4 finished tasks failed" in b and "1 of 5 tasks did not finish" in b and "false alarm" in b
-    assert "not a validation" in load_campaign("smoke.toml").description
+
+def test_campaign_page_opens_with_its_verdict_and_its_own_description():
+    from verify.campaign import _html, load_campaign
+
+    desc = load_campaign("smoke.toml").description
+    ok = _html(_page_summary(description=desc))
+    assert "<strong>Every task passed</strong> — fixed: 4 of 4 tasks pass." in ok
+    # the campaign's own warning, in a banner right under the verdict
+    assert ok.index('id="verdict"') < ok.index('id="about"') < ok.index('id="run"')
+    assert "not a validation" in desc and desc in ok
+    bad = _html(_page_summary(n_tasks=5, pass_rate={"mode": {"fixed": {"k": 3, "n": 4, "rate": 0.75, "ci": [0.19, 0.99]}},
+                                                    "case": {}, "speed_kmh": {}}))
+    assert "1 of 4 finished tasks failed; 1 of 5 tasks did not finish" in bad and "false alarm" in bad
+    assert "1 OF 4 FINISHED TASKS FAILED, 1 UNFINISHED" in bad  # the header says it too

@@ -8,7 +8,8 @@ it otherwise. Images are inlined as ``data:`` URIs (the :func:`data_uri` filter)
 page is one self-contained file.
 
 The number filters print plain text: ``g`` (significant figures or an em dash), ``f`` (fixed
-decimals), ``qty`` (a number with its unit), ``db`` (a signed change in dB), ``signed``, ``pct``.
+decimals), ``qty`` (a number with its unit), ``db`` (a signed change in dB), ``signed``; for binomial
+proportions ``prop`` (percent), ``prop_ci`` (rate [interval] (k/n)) and ``seed_ci``.
 """
 
 from __future__ import annotations
@@ -16,12 +17,12 @@ from __future__ import annotations
 import base64
 import math
 from functools import lru_cache
-from typing import Any
+from typing import Any, Mapping
 
 import jinja2
 
 __all__ = ["render", "environment", "finite", "fmt_g", "fmt_f", "fmt_qty", "fmt_db", "fmt_signed",
-           "interval_digits", "data_uri"]
+           "fmt_prop", "fmt_prop_ci", "fmt_seed_ci", "interval_digits", "data_uri"]
 
 
 def finite(x) -> bool:
@@ -71,6 +72,21 @@ def interval_digits(*bounds, nd: int = 2, most: int = 6) -> int:
     return nd
 
 
+def fmt_prop(x: float) -> str:
+    """A proportion in percent: two decimals, or two significant digits below 1 % (a 1e-4 claim stays legible)."""
+    return f"{x:.2%}" if x == 0 or x >= 0.01 else f"{100 * x:.2g}%"
+
+
+def fmt_prop_ci(e: Mapping) -> str:
+    """``rate [lo, hi] (k/n)`` of a binomial entry (``rate``, ``ci``, ``k``, ``n``), in percent."""
+    return f"{fmt_prop(e['rate'])} [{fmt_prop(e['ci'][0])}, {fmt_prop(e['ci'][1])}] ({e['k']}/{e['n']})"
+
+
+def fmt_seed_ci(ci) -> str:
+    """An interval over seeds in percent, or why there is none."""
+    return "needs ≥ 2 seeds" if not all(math.isfinite(x) for x in ci) else f"{ci[0]:.2%} – {ci[1]:.2%}"
+
+
 def data_uri(data: bytes, mime: str = "image/png") -> str:
     """``data:<mime>;base64,...``: an image inlined into the page."""
     return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
@@ -83,7 +99,8 @@ def environment() -> jinja2.Environment:
                              autoescape=jinja2.select_autoescape(["html"]),
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
                              keep_trailing_newline=True)
-    env.filters.update(g=fmt_g, f=fmt_f, qty=fmt_qty, db=fmt_db, signed=fmt_signed, data_uri=data_uri)
+    env.filters.update(g=fmt_g, f=fmt_f, qty=fmt_qty, db=fmt_db, signed=fmt_signed, data_uri=data_uri,
+                       prop=fmt_prop, prop_ci=fmt_prop_ci, seed_ci=fmt_seed_ci)
     env.globals.update(finite=finite, interval_digits=interval_digits)
     return env
 
