@@ -1215,14 +1215,7 @@ def compare_channel(est: SpectralEstimate, f_ana, psd_ana, *, bands, confidence:
     -------
     ChannelComparison
     """
-    if not isinstance(est, SpectralEstimate) or np.iscomplexobj(est.psd) or est.psd.ndim != 1:
-        raise ModelInputError("est", type(est).__name__, "a SpectralEstimate of one real signal")
-    _check_method(method)
-    a = _alpha(confidence)
-    if interval not in INTERVALS:
-        raise ModelInputError("interval", interval, "'exact' or 'montecarlo'")
-    if not (isinstance(min_pass_rate, (int, float, np.floating)) and 0 <= float(min_pass_rate) <= 1):
-        raise ModelInputError("min_pass_rate", min_pass_rate, "a fraction in [0, 1]")
+    a = _check_channel_inputs(est, method, confidence, interval, min_pass_rate)
     fa, Sa = _check_analytic(f_ana, psd_ana)
     if method == "random_phase" and line_spacing_hz is None:
         raise ModelInputError("line_spacing_hz", None, "the synthesis line spacing (the log's 'line_spacing_hz' "
@@ -1231,22 +1224,64 @@ def compare_channel(est: SpectralEstimate, f_ana, psd_ana, *, bands, confidence:
     if f_range is None:
         f_range = (min(b.f1 for b in blist), max(b.f2 for b in blist))
     s, n = est.settings, est.n_samples
-    df = s.df
     if unresolved not in ("raise", "skip"):
         raise ModelInputError("unresolved", unresolved, "'raise' or 'skip'")
-    skipped = []
-    if unresolved == "skip":
-        kept = []
-        for b in blist:
-            j_lo = math.ceil(b.f1 / df * (1 - 1e-12))
-            j_hi = math.ceil(b.f2 / df * (1 - 1e-12)) - 1
-            (kept if j_hi >= j_lo else skipped).append(b)
-        if not kept:
-            raise ModelInputError("bands", [b.label for b in blist], f"at least one band holding a Welch bin "
-                                                                     f"(df = {df:.4g} Hz): use a longer nperseg")
-        blist = kept
-    spans = tuple(band_bins(s, b) for b in
-                  [*blist, Band(fc=math.sqrt(f_range[0] * f_range[1]), f1=float(f_range[0]), f2=float(f_range[1]))])
+    blist, skipped = _resolved_bands(blist, s.df, unresolved)
+    # the bands, then the whole range (for the RMS ratio and its interval)
+    whole = Band(fc=math.sqrt(f_range[0] * f_range[1]), f1=float(f_range[0]), f2=float(f_range[1]))
+    spans = tuple(band_bins(s, b) for b in [*blist, whole])
+    pana, lo_q, hi_q, nu, bias = _span_intervals(s, n, est.n_segments, spans, fa, Sa, method=method, alpha=a,
+                                                 line_spacing_hz=line_spacing_hz, line_band_hz=line_band_hz,
+                                                 interval=interval, rng=rng, n_mc=n_mc)
+    *bcs, rng_ = _span_results(est, spans, [*blist, whole], pana, lo_q, hi_q, nu, bias)
+    bcs = tuple(bcs)
+    pass_rate = sum(b.passed for b in bcs) / len(bcs)
+    return ChannelComparison(
+        channel=str(channel), bands=bcs, pass_rate=pass_rate, rms_est=math.sqrt(rng_.power_est),
+        rms_ana=math.sqrt(rng_.power_ana), rms_ratio=math.sqrt(rng_.ratio),
+        rms_ratio_ci=(math.sqrt(rng_.ci_lo), math.sqrt(rng_.ci_hi)),
+        log_spectral_distance_db=_log_spectral_distance(est, spans[-1], fa, Sa), passed=bool(
+            pass_rate >= float(min_pass_rate) - 1e-12), method=method, confidence=float(confidence),
+        f_range=(rng_.f_lo, rng_.f_hi), min_pass_rate=float(min_pass_rate), rms_passed=bool(rng_.passed),
+        skipped_bands=tuple(skipped))
+
+
+# --------------------------------------------------------------------------- the seams of compare_channel
+
+def _check_channel_inputs(est, method: str, confidence, interval: str, min_pass_rate) -> float:
+    """Refuse what :func:`compare_channel` cannot judge (naming the argument); returns alpha = 1 - confidence."""
+    if not isinstance(est, SpectralEstimate) or np.iscomplexobj(est.psd) or est.psd.ndim != 1:
+        raise ModelInputError("est", type(est).__name__, "a SpectralEstimate of one real signal")
+    _check_method(method)
+    a = _alpha(confidence)
+    if interval not in INTERVALS:
+        raise ModelInputError("interval", interval, "'exact' or 'montecarlo'")
+    if not (isinstance(min_pass_rate, (int, float, np.floating)) and 0 <= float(min_pass_rate) <= 1):
+        raise ModelInputError("min_pass_rate", min_pass_rate, "a fraction in [0, 1]")
+    return a
+
+
+def _resolved_bands(blist: list, df: float, unresolved: str) -> tuple[list, list]:
+    """The bands that hold at least one Welch bin ``j df`` in ``[f1, f2)``, and those left out
+    (``unresolved="skip"``; ``"raise"`` keeps every band and lets :func:`band_bins` refuse)."""
+    if unresolved != "skip":
+        return blist, []
+    kept, skipped = [], []
+    for b in blist:
+        j_lo = math.ceil(b.f1 / df * (1 - 1e-12))
+        j_hi = math.ceil(b.f2 / df * (1 - 1e-12)) - 1
+        (kept if j_hi >= j_lo else skipped).append(b)
+    if not kept:
+        raise ModelInputError("bands", [b.label for b in blist], f"at least one band holding a Welch bin "
+                                                                 f"(df = {df:.4g} Hz): use a longer nperseg")
+    return kept, skipped
+
+
+def _span_intervals(s: WelchSettings, n: int, K: int, spans, fa, Sa, *, method: str, alpha: float,
+                    line_spacing_hz, line_band_hz, interval: str, rng, n_mc: int):
+    """Per span: analytic power [unit^2], the ratio quantiles ``lo_q``, ``hi_q`` of the estimate over it
+    (the interval of the ratio is ``ratio / hi_q .. ratio / lo_q``), dof and expected ratio (NaN for
+    ``interval="montecarlo"``). Arrays of shape ``(len(spans),)``."""
     if interval == "montecarlo":
         if line_spacing_hz is None:
             raise ModelInputError("line_spacing_hz", None, "the synthesis line spacing for interval='montecarlo'")
@@ -1257,38 +1292,34 @@ def compare_channel(est: SpectralEstimate, f_ana, psd_ana, *, bands, confidence:
         lo_q, hi_q, nu = _mc_ratio_quantiles(s, n, spans, pana, fa, Sa, method=method,
                                              df_lines=_positive("line_spacing_hz", line_spacing_hz),
                                              line_band=_line_band(line_band_hz, fa), rng=gen, n_mc=int(n_mc),
-                                             alpha=a)
-        bias = np.full(len(spans), np.nan)
-    else:
-        pana, lo_q, hi_q, nu, bias = _span_stats(s, n, est.n_segments, spans, fa, Sa, method, line_spacing_hz,
-                                                 line_band_hz, a)
+                                             alpha=alpha)
+        return pana, lo_q, hi_q, nu, np.full(len(spans), np.nan)
+    return _span_stats(s, n, K, spans, fa, Sa, method, line_spacing_hz, line_band_hz, alpha)
+
+
+def _span_results(est: SpectralEstimate, spans, bands, pana, lo_q, hi_q, nu, bias) -> list[BandComparison]:
+    """One :class:`BandComparison` per span: estimated power over its bins, ratio, interval, verdict."""
+    df = est.settings.df
     pest = np.array([float(np.sum(est.psd[sp[0]:sp[1] + 1]) * df) for sp in spans])
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(pana > 0, pest / pana, np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
         ci_lo = ratio / hi_q
         ci_hi = np.where(lo_q > 0, ratio / lo_q, np.inf)
-    results = []
-    for i, (j0, j1, flo, fhi) in enumerate(spans):
-        bnd = blist[i] if i < len(blist) else None
-        results.append((bnd, float(pest[i]), float(pana[i]), float(ratio[i]), float(ci_lo[i]), float(ci_hi[i]),
-                        bool(ci_lo[i] <= 1.0 <= ci_hi[i]), float(nu[i]), flo, fhi, j1 - j0 + 1, float(bias[i])))
-    bcs = tuple(BandComparison(band=r[0], power_est=r[1], power_ana=r[2], ratio=r[3], ci_lo=r[4], ci_hi=r[5],
-                               passed=r[6], dof=r[7], f_lo=r[8], f_hi=r[9], n_bins=r[10], expected_ratio=r[11])
-                for r in results[:-1])
-    rng_ = results[-1]
-    j0, j1 = spans[-1][0], spans[-1][1]
+    return [BandComparison(band=bands[i], power_est=float(pest[i]), power_ana=float(pana[i]), ratio=float(ratio[i]),
+                           ci_lo=float(ci_lo[i]), ci_hi=float(ci_hi[i]), passed=bool(ci_lo[i] <= 1.0 <= ci_hi[i]),
+                           dof=float(nu[i]), f_lo=flo, f_hi=fhi, n_bins=j1 - j0 + 1, expected_ratio=float(bias[i]))
+            for i, (j0, j1, flo, fhi) in enumerate(spans)]
+
+
+def _log_spectral_distance(est: SpectralEstimate, span, fa, Sa) -> float:
+    """RMS over the span's bins of ``10 log10(psd / S_ana)`` [dB], bins where either is 0 left out
+    (NaN when none is left)."""
+    j0, j1 = span[0], span[1]
     S_bins = _analytic_at(fa, Sa, est.f[j0:j1 + 1])
     E_bins = est.psd[j0:j1 + 1]
     ok = (S_bins > 0) & (E_bins > 0)
-    lsd = float(np.sqrt(np.mean((10 * np.log10(E_bins[ok] / S_bins[ok])) ** 2))) if np.any(ok) else math.nan
-    pass_rate = sum(b.passed for b in bcs) / len(bcs)
-    return ChannelComparison(
-        channel=str(channel), bands=bcs, pass_rate=pass_rate, rms_est=math.sqrt(rng_[1]), rms_ana=math.sqrt(rng_[2]),
-        rms_ratio=math.sqrt(rng_[3]), rms_ratio_ci=(math.sqrt(rng_[4]), math.sqrt(rng_[5])),
-        log_spectral_distance_db=lsd, passed=bool(pass_rate >= float(min_pass_rate) - 1e-12), method=method,
-        confidence=float(confidence), f_range=(rng_[8], rng_[9]), min_pass_rate=float(min_pass_rate),
-        rms_passed=bool(rng_[6]), skipped_bands=tuple(skipped))
+    return float(np.sqrt(np.mean((10 * np.log10(E_bins[ok] / S_bins[ok])) ** 2))) if np.any(ok) else math.nan
 
 
 def compare_log(signals: Mapping, fs: float, analytic, *, f_range=(1.0, 80.0), confidence: float = 0.99,

@@ -17,11 +17,11 @@ bands, each failing with probability ``1 - confidence``) is below
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -36,7 +36,8 @@ from freqsolver.params import System, load_system
 __all__ = ["VerifyConfig", "run_verification", "simulate_and_compare", "compare_logs", "allowed_failures",
            "CHANNEL_FALSE_ALARM", "FORMAT", "write_outputs", "system_from_log"]
 
-FORMAT = "railvib-verify/1"
+from .summary import (FORMAT, BandResult, ChannelResult, Exit, LinesSummary, ModeResult, Summary,  # noqa: E402
+                      TransferResult, WelchInfo, write_summary)
 # the analytic side of a log and the verdict rule have their homes below this orchestrator (no import circle):
 # re-exported here for the callers that knew them here
 from .analytic import DEFAULT_NE, analytic_spectra as _analytic, fe_system as _fe_system, system_from_log  # noqa: E402,F401
@@ -148,9 +149,7 @@ def compare_logs(logs: dict, system: System, speed: float, *, f_range=(1.0, 80.0
     if frame not in ("auto", "stationary"):
         raise ModelInputError("frame", frame, "'auto' or 'stationary'")
     from .bands import third_octave_bands
-    from .compare import analysis_frequencies, compare_channel
-    from .shared_input import input_channel, moving_vs_fixed, record_gains
-    from .welch import settings_for, welch
+    from .shared_input import moving_vs_fixed
 
     t0 = time.perf_counter()
     system_fe = _fe_system(system, ne)
@@ -167,136 +166,249 @@ def compare_logs(logs: dict, system: System, speed: float, *, f_range=(1.0, 80.0
     gains: dict = {}
     gain_inputs: dict = {}
     for mode, log in logs.items():
-        md = log.metadata
-        fs = 1e9 / log.signal(log.channels[0]).dt_ns
-        n = log.signal(log.channels[0]).values.size
-        # >= 8 bins below the lowest frequency of interest, unless that leaves fewer than 8 segments
-        settings = settings_for(fs, f_range[0], bins_below_f_low=8, n_samples=n)
-        spacing = float(md["line_spacing_hz"]) if "line_spacing_hz" in md else None
-        line_band = None
-        if "synthesis_band_rad_per_m" in md:
-            W1, W2 = (float(w) for w in md["synthesis_band_rad_per_m"].split(","))
-            v_log = float(md.get("speed_mps", speed))
-            line_band = (v_log * W1 / (2 * np.pi), v_log * W2 / (2 * np.pi))
-        f_lines = analysis_frequencies(settings, (bands[0].f1, bands[-1].f2), line_spacing_hz=spacing,
-                                       line_band_hz=line_band)
-        mvfr = None
-        if mode == "moving":  # the moving vehicle's own spectra (harmonic balance) and its sleeper-passing lines
-            from .moving_frame import moving_analytic
-
-            mvfr = moving_analytic(system_fe, speed, res, f_lines, bands[-1].f2)
-            ana, ana_lines = mvfr.display, mvfr.at_lines
-        if mvfr is None or frame == "stationary":  # the analytic PSD at the synthesis lines
-            ana, ana_lines = res, solve(system_fe, speed=speed, f=f_lines, coupling=coupling)
+        lf = _log_frame(log, speed, f_range, bands)
+        ref = _reference(mode, system_fe, speed, res, lf, bands, frame, coupling)
         chans: dict = {}
-        ests = {}
-        welch_ests = {}
+        estimates[mode] = {}
+        welch_ests: dict = {}
         gains[mode] = {}
         input_cache: dict = {}  # per logged input: its Welch PSD and expected values, shared by its channels
         for name in log.channels:
-            tw = time.perf_counter()
-            if welch_cache is not None and (mode, name) in welch_cache:
-                est, lines_rec, x = welch_cache[(mode, name)]
-            else:
-                x = log.signal(name).values
-                lines_rec = []
-                if mvfr is not None:  # fit, check and subtract the static-load lines p f_s (verify/moving_frame.py)
-                    # the logged irregularities explain the random background at the lines (narrower intervals)
-                    x, lines_rec = mvfr.remove_lines(name, x, fs, confidence, inputs=[
-                        log.signal(c).values for c in log.channels if c.startswith("irregularity") and c.endswith(".disp")])
-                est = welch(x, settings)
-                if welch_cache is not None:
-                    welch_cache[(mode, name)] = (est, lines_rec, x)
+            with _timed(timings, "welch"):
+                est, lines_rec, x = _estimate(mode, name, log, lf, ref, confidence, welch_cache)
             welch_ests[name] = est
-            welch_dof, welch_nseg = est.dof, est.n_segments
-            timings["welch"] += time.perf_counter() - tw
-            inp = input_channel(name, log.channels) if both else None
-            if inp is not None:
-                tn = time.perf_counter()
-                # weights: the analytic input PSD, the same in both frames (the same profile spectrum); each
-                # record's gain relative to the stationary analytic on its own bins
-                gains[mode][name] = record_gains(x, log.signal(inp).values, est, bands, input_psd=(res.f, res.psd(inp)),
-                                                 reference=(res.f, res.psd(name)),
-                                                 frame=None if mvfr is None else (ana.f, ana.psd(name)),
-                                                 cache=input_cache.setdefault(inp, {}))
-                gain_inputs[name] = inp
-                timings["shared_input"] = timings.get("shared_input", 0.0) + time.perf_counter() - tn
-            tc = time.perf_counter()
-            cmp_ = compare_channel(est, f_lines, ana_lines.psd(name), bands=bands, confidence=confidence, method=method,
-                                   rng=rng, line_spacing_hz=spacing, line_band_hz=line_band, unresolved="skip",
-                                   f_range=f_range, channel=name)
-            psd_ana = ana.psd(name)
-            timings["compare"] += time.perf_counter() - tc
-            ests[name] = cmp_
-            n_fail = sum(1 for b in cmp_.bands if not b.passed)
-            k = allowed_failures(len(cmp_.bands), confidence)
-            chans[name] = {
-                "pass_rate": float(cmp_.pass_rate), "n_bands": len(cmp_.bands), "n_failed": n_fail, "allowed_failures": k,
-                "rms_est": float(cmp_.rms_est), "rms_ana": float(cmp_.rms_ana), "rms_ratio": float(cmp_.rms_ratio),
-                "rms_ratio_ci": [float(v) for v in cmp_.rms_ratio_ci], "lsd_db": float(cmp_.log_spectral_distance_db),
-                "passed": n_fail <= k, "lines": lines_rec,
-                "bands": [{"fc": float(b.band.fc), "f1": float(b.band.f1), "f2": float(b.band.f2), "ratio": float(b.ratio),
-                           "ci_lo": float(b.ci_lo), "ci_hi": float(b.ci_hi), "passed": bool(b.passed)} for b in cmp_.bands],
-            }
-            lo, hi = est.ci(confidence)
-            spectra[f"{mode}/{name}/f"] = est.f
-            spectra[f"{mode}/{name}/psd"] = est.psd
-            spectra[f"{mode}/{name}/ci_lo"] = lo
-            spectra[f"{mode}/{name}/ci_hi"] = hi
-            if mvfr is None or frame == "stationary":
-                spectra.setdefault(f"analytic/{name}", psd_ana)
-            else:  # the moving frame, and the stationary solution it replaces (for the report)
-                spectra[f"analytic_moving/{name}"] = psd_ana
-                spectra.setdefault(f"analytic/{name}", mvfr.stationary.psd(name))
-        estimates[mode] = ests
+            if both:
+                _record_gain(name, log, x, est, bands, res, ref, gains[mode], gain_inputs, input_cache, timings)
+            with _timed(timings, "compare"):
+                cmp_ = _compare(name, est, lf, ref, bands, confidence, method, rng, f_range)
+            estimates[mode][name] = cmp_
+            chans[name] = _channel_result(cmp_, lines_rec, confidence)
+            _spectra_keys(spectra, mode, name, est, confidence, ref)
         if not extras:
-            modes[mode] = {"duration_s": n / fs, "f_range_hz": list(f_range), "confidence": confidence,
-                           "method": method, "channel_false_alarm": CHANNEL_FALSE_ALARM,
-                           "passed": all(c["passed"] for c in chans.values()), "channels": chans,
-                           "analytic": "stationary (freqsolver.solve)" if mvfr is None or frame == "stationary"
-                           else "moving frame (freqsolver.moving)"}
+            modes[mode] = ModeResult(duration_s=lf.n / lf.fs, f_range_hz=list(f_range), confidence=confidence,
+                                     method=method, channel_false_alarm=CHANNEL_FALSE_ALARM,
+                                     passed=all(c.passed for c in chans.values()), channels=chans,
+                                     analytic=ref.label).to_dict()
             continue
-        tt = time.perf_counter()
+        transfer, comfort_safety, contact = _mode_extras(log, system_fe, speed, res, lf, ref, welch_ests, bands,
+                                                         confidence, method, rng_seed, f_range, timings)
+        modes[mode] = _mode_result(log, lf, ref, chans, welch_ests, transfer, comfort_safety, contact, confidence,
+                                   method, f_range).to_dict()
+    # moving vs fixed, each record normalised by its own logged input (verify/shared_input.py)
+    mvf = {}
+    if extras:
+        with _timed(timings, "shared_input"):
+            mvf = moving_vs_fixed(estimates, gains, spectra, confidence, inputs=gain_inputs)
+    return {"modes": modes, "spectra": spectra, "moving_vs_fixed": mvf, "timings": timings, "ne": ne}
+
+
+# --------------------------------------------------------------------------- the seams of compare_logs
+
+@contextmanager
+def _timed(timings: dict, key: str):
+    """Add the block's wall-clock time [s] to ``timings[key]`` (created at the block's end, as before)."""
+    t = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[key] = timings.get(key, 0.0) + time.perf_counter() - t
+
+
+@dataclass(frozen=True)
+class _LogFrame:
+    """What a log's comparison needs from its metadata: rate [Hz], samples, Welch settings, synthesis
+    line spacing [Hz] and band [Hz] (None when not logged), and the analysis frequencies [Hz]."""
+
+    fs: float
+    n: int
+    settings: object
+    spacing: float | None
+    line_band: tuple | None
+    f_lines: np.ndarray
+
+
+def _log_frame(log, speed: float, f_range, bands) -> _LogFrame:
+    """The Welch settings and analysis frequencies of one log (from its rate, length and metadata)."""
+    from .compare import analysis_frequencies
+    from .welch import settings_for
+
+    md = log.metadata
+    fs = 1e9 / log.signal(log.channels[0]).dt_ns
+    n = log.signal(log.channels[0]).values.size
+    # >= 8 bins below the lowest frequency of interest, unless that leaves fewer than 8 segments
+    settings = settings_for(fs, f_range[0], bins_below_f_low=8, n_samples=n)
+    spacing = float(md["line_spacing_hz"]) if "line_spacing_hz" in md else None
+    line_band = None
+    if "synthesis_band_rad_per_m" in md:
+        W1, W2 = (float(w) for w in md["synthesis_band_rad_per_m"].split(","))
+        v_log = float(md.get("speed_mps", speed))
+        line_band = (v_log * W1 / (2 * np.pi), v_log * W2 / (2 * np.pi))
+    f_lines = analysis_frequencies(settings, (bands[0].f1, bands[-1].f2), line_spacing_hz=spacing,
+                                   line_band_hz=line_band)
+    return _LogFrame(fs=fs, n=n, settings=settings, spacing=spacing, line_band=line_band, f_lines=f_lines)
+
+
+@dataclass(frozen=True)
+class _Reference:
+    """The analytic side of one log: ``ana`` (the report grid), ``ana_lines`` (at the analysis
+    frequencies), the moving-frame solution ``mvfr`` (None for a fixed log) and whether the stationary
+    spectra are the reference (``stationary``: a fixed log, or ``frame="stationary"``)."""
+
+    ana: object
+    ana_lines: object
+    mvfr: object
+    stationary: bool
+
+    @property
+    def label(self) -> str:
+        """The summary's ``analytic`` text."""
+        return "stationary (freqsolver.solve)" if self.stationary else "moving frame (freqsolver.moving)"
+
+
+def _reference(mode: str, system_fe: System, speed: float, res, lf: _LogFrame, bands, frame: str,
+               coupling: str) -> _Reference:
+    """The analytic reference of a log: the moving vehicle's own spectra (harmonic balance, with its
+    sleeper-passing lines) for a moving log, else the stationary PSD at the synthesis lines."""
+    mvfr = None
+    if mode == "moving":
+        from .moving_frame import moving_analytic
+
+        mvfr = moving_analytic(system_fe, speed, res, lf.f_lines, bands[-1].f2)
+        ana, ana_lines = mvfr.display, mvfr.at_lines
+    if mvfr is None or frame == "stationary":
+        ana, ana_lines = res, solve(system_fe, speed=speed, f=lf.f_lines, coupling=coupling)
+    return _Reference(ana=ana, ana_lines=ana_lines, mvfr=mvfr, stationary=mvfr is None or frame == "stationary")
+
+
+def _estimate(mode: str, name: str, log, lf: _LogFrame, ref: _Reference, confidence: float,
+              welch_cache: dict | None):
+    """A channel's Welch estimate, its fitted lines (moving log) and the record it was made from
+    (the line-removed residual for a moving log), through ``welch_cache`` when given."""
+    from .welch import welch
+
+    if welch_cache is not None and (mode, name) in welch_cache:
+        return welch_cache[(mode, name)]
+    x = log.signal(name).values
+    lines_rec = []
+    if ref.mvfr is not None:  # fit, check and subtract the static-load lines p f_s (verify/moving_frame.py)
+        # the logged irregularities explain the random background at the lines (narrower intervals)
+        x, lines_rec = ref.mvfr.remove_lines(name, x, lf.fs, confidence, inputs=[
+            log.signal(c).values for c in log.channels if c.startswith("irregularity") and c.endswith(".disp")])
+    est = welch(x, lf.settings)
+    if welch_cache is not None:
+        welch_cache[(mode, name)] = (est, lines_rec, x)
+    return est, lines_rec, x
+
+
+def _record_gain(name: str, log, x, est, bands, res, ref: _Reference, gains: dict, gain_inputs: dict,
+                 input_cache: dict, timings: dict) -> None:
+    """A channel's band gains over its logged input (for moving vs fixed), into ``gains[name]``."""
+    from .shared_input import input_channel, record_gains
+
+    inp = input_channel(name, log.channels)
+    if inp is None:
+        return
+    with _timed(timings, "shared_input"):
+        # weights: the analytic input PSD, the same in both frames (the same profile spectrum); each
+        # record's gain relative to the stationary analytic on its own bins
+        gains[name] = record_gains(x, log.signal(inp).values, est, bands, input_psd=(res.f, res.psd(inp)),
+                                   reference=(res.f, res.psd(name)),
+                                   frame=None if ref.mvfr is None else (ref.ana.f, ref.ana.psd(name)),
+                                   cache=input_cache.setdefault(inp, {}))
+        gain_inputs[name] = inp
+
+
+def _compare(name: str, est, lf: _LogFrame, ref: _Reference, bands, confidence: float, method: str, rng,
+             f_range):
+    """The channel's band comparison against its reference at the analysis frequencies."""
+    from .compare import compare_channel
+
+    return compare_channel(est, lf.f_lines, ref.ana_lines.psd(name), bands=bands, confidence=confidence,
+                           method=method, rng=rng, line_spacing_hz=lf.spacing, line_band_hz=lf.line_band,
+                           unresolved="skip", f_range=f_range, channel=name)
+
+
+def _channel_result(cmp_, lines_rec: list, confidence: float) -> ChannelResult:
+    """A channel's entry in ``summary.json`` from its :class:`verify.compare.ChannelComparison`.
+
+    Parameters
+    ----------
+    cmp_ : ChannelComparison
+    lines_rec : list of dict
+        Its fitted sleeper-passing lines (empty for a fixed log).
+    confidence : float
+        Per-band confidence (sets the allowed failures).
+
+    Returns
+    -------
+    ChannelResult
+    """
+    n_fail = sum(1 for b in cmp_.bands if not b.passed)
+    k = allowed_failures(len(cmp_.bands), confidence)
+    return ChannelResult(
+        pass_rate=float(cmp_.pass_rate), n_bands=len(cmp_.bands), n_failed=n_fail, allowed_failures=k,
+        rms_est=float(cmp_.rms_est), rms_ana=float(cmp_.rms_ana), rms_ratio=float(cmp_.rms_ratio),
+        rms_ratio_ci=[float(v) for v in cmp_.rms_ratio_ci], lsd_db=float(cmp_.log_spectral_distance_db),
+        passed=n_fail <= k, lines=lines_rec,
+        bands=[BandResult(fc=float(b.band.fc), f1=float(b.band.f1), f2=float(b.band.f2), ratio=float(b.ratio),
+                          ci_lo=float(b.ci_lo), ci_hi=float(b.ci_hi), passed=bool(b.passed)) for b in cmp_.bands])
+
+
+def _spectra_keys(spectra: dict, mode: str, name: str, est, confidence: float, ref: _Reference) -> None:
+    """A channel's arrays for ``spectra.npz``: ``<mode>/<name>/{f,psd,ci_lo,ci_hi}`` (the estimate and
+    its interval), ``analytic/<name>`` (stationary, on ``analytic_f``) and, for a moving log judged in
+    its own frame, ``analytic_moving/<name>``."""
+    lo, hi = est.ci(confidence)
+    spectra[f"{mode}/{name}/f"] = est.f
+    spectra[f"{mode}/{name}/psd"] = est.psd
+    spectra[f"{mode}/{name}/ci_lo"] = lo
+    spectra[f"{mode}/{name}/ci_hi"] = hi
+    if ref.stationary:
+        spectra.setdefault(f"analytic/{name}", ref.ana.psd(name))
+    else:  # the moving frame, and the stationary solution it replaces (for the report)
+        spectra[f"analytic_moving/{name}"] = ref.ana.psd(name)
+        spectra.setdefault(f"analytic/{name}", ref.mvfr.stationary.psd(name))
+
+
+def _mode_extras(log, system_fe: System, speed: float, res, lf: _LogFrame, ref: _Reference, welch_ests: dict,
+                 bands, confidence: float, method: str, rng_seed: int, f_range, timings: dict):
+    """The figures beside a mode's band verdict: the transfer check, comfort and safety, the contact summary."""
+    mvfr = ref.mvfr
+    with _timed(timings, "transfer"):
         transfer = (transfer_check(log, system_fe, f_range=f_range, frame="moving" if mvfr else "stationary")
                     if "irregularity1.disp" in log.channels else {})
-        timings["transfer"] = timings.get("transfer", 0.0) + time.perf_counter() - tt
-        tt = time.perf_counter()
+    with _timed(timings, "comfort_safety"):
         comfort_safety = _comfort_safety(log, confidence)
-        timings["comfort_safety"] = timings.get("comfort_safety", 0.0) + time.perf_counter() - tt
-        tt = time.perf_counter()
+    with _timed(timings, "contact"):
         contact = None
         if "contact1.force" in log.channels:
             from .contact import contact_summary
 
             # the moving frame has no equivalent linearisation here: a moving Hertz log is judged on the
             # stationary predictions of its safety figures only (its spectra against the linear moving frame)
-            contact = contact_summary(log, system_fe, speed, f_lines,
+            contact = contact_summary(log, system_fe, speed, lf.f_lines,
                                       welch_ests if mvfr is None else {}, bands=bands, confidence=confidence,
                                       # its own stream: the linear verdicts of later modes stay bit for bit
-                                      method=method, rng=np.random.default_rng([rng_seed, 14]), spacing=spacing,
-                                      line_band=line_band, f_range=f_range,
-                                      duration_s=n / fs, res_lin_full=res, equivalent=mvfr is None)
-        timings["contact"] = timings.get("contact", 0.0) + time.perf_counter() - tt
-        modes[mode] = {
-            "mcap": Path(log.path).name, "partial": bool(log.partial), "fs_hz": fs, "duration_s": n / fs,
-            "welch": {"window": settings.window, "nperseg": int(settings.nperseg), "noverlap": int(settings.noverlap),
-                      "detrend": settings.detrend, "discard_s": float(settings.discard_s),
-                      "dof": float(welch_dof), "n_segments": int(welch_nseg)},
-            "confidence": confidence, "bands": "third_octave", "f_range_hz": list(f_range), "method": method,
-            "channel_false_alarm": CHANNEL_FALSE_ALARM,
-            "passed": all(c["passed"] for c in chans.values()), "channels": chans, "transfer": transfer,
-            "analytic": "moving frame (freqsolver.moving)" if mvfr else "stationary (freqsolver.solve)",
-            "lines": _lines_summary(chans, mvfr),
-            "comfort_safety": comfort_safety,
-            "contact": contact,
-        }
-    # moving vs fixed, each record normalised by its own logged input (verify/shared_input.py)
-    mvf = {}
-    if extras:
-        tn = time.perf_counter()
-        mvf = moving_vs_fixed(estimates, gains, spectra, confidence, inputs=gain_inputs)
-        timings["shared_input"] = timings.get("shared_input", 0.0) + time.perf_counter() - tn
-    return {"modes": modes, "spectra": spectra, "moving_vs_fixed": mvf, "timings": timings, "ne": ne}
+                                      method=method, rng=np.random.default_rng([rng_seed, 14]), spacing=lf.spacing,
+                                      line_band=lf.line_band, f_range=f_range,
+                                      duration_s=lf.n / lf.fs, res_lin_full=res, equivalent=mvfr is None)
+    return transfer, comfort_safety, contact
+
+
+def _mode_result(log, lf: _LogFrame, ref: _Reference, chans: dict, welch_ests: dict, transfer: dict, comfort_safety,
+                 contact, confidence: float, method: str, f_range) -> ModeResult:
+    """A mode's entry in ``summary.json`` (before the run facts that :func:`finish` adds)."""
+    st = lf.settings
+    mvfr = ref.mvfr
+    last = welch_ests[log.channels[-1]]  # the Welch figures of the last channel (all share the settings)
+    return ModeResult(
+        mcap=Path(log.path).name, partial=bool(log.partial), fs_hz=lf.fs, duration_s=lf.n / lf.fs,
+        welch=WelchInfo(window=st.window, nperseg=int(st.nperseg), noverlap=int(st.noverlap), detrend=st.detrend,
+                        discard_s=float(st.discard_s), dof=float(last.dof), n_segments=int(last.n_segments)),
+        confidence=confidence, bands="third_octave", f_range_hz=list(f_range), method=method,
+        channel_false_alarm=CHANNEL_FALSE_ALARM, passed=all(c.passed for c in chans.values()), channels=chans,
+        transfer={n: TransferResult(**v) for n, v in transfer.items()}, analytic="moving frame (freqsolver.moving)" if mvfr else "stationary (freqsolver.solve)",
+        lines=_lines_summary(chans, mvfr), comfort_safety=comfort_safety, contact=contact)
 
 
 def _comfort_safety(log, confidence: float) -> dict | None:
@@ -311,14 +423,14 @@ def _comfort_safety(log, confidence: float) -> dict | None:
     return compare_indices(log, analytic_for_log(log), confidence=confidence, wheels=wheels)
 
 
-def _lines_summary(chans: dict, mvfr) -> dict | None:
+def _lines_summary(chans: dict, mvfr) -> LinesSummary | None:
     """Sleeper-passing lines of a moving log: frequencies removed, and how many fitted amplitudes
     fell inside their intervals (reported, not part of the band verdict)."""
     if mvfr is None:
         return None
-    recs = [r for c in chans.values() for r in c.get("lines", [])]
-    return {"f_hz": [float(x) for x in mvfr.line_freqs], "treatment": "fitted and subtracted before Welch",
-            "n_checked": len(recs), "n_passed": sum(r["passed"] for r in recs)}
+    recs = [r for c in chans.values() for r in (c.lines or [])]
+    return LinesSummary(f_hz=[float(x) for x in mvfr.line_freqs], treatment="fitted and subtracted before Welch",
+                        n_checked=len(recs), n_passed=sum(r["passed"] for r in recs))
 
 
 def _reference_delay(name: str, wheel_x) -> float:
@@ -413,15 +525,15 @@ def transfer_check(log, system_fe: System, *, f_range=(1.0, 80.0), nperseg: int 
     return out
 
 
-def write_outputs(out_dir: Path, summary: dict, spectra: dict | None) -> None:
-    """Write ``summary.json`` and ``spectra.npz`` atomically.
+def write_outputs(out_dir: Path, summary: Summary | dict, spectra: dict | None) -> None:
+    """Write ``summary.json`` (:func:`verify.summary.write_summary`) and ``spectra.npz`` atomically.
 
     Parameters
     ----------
     out_dir : Path
         Results folder.
-    summary : dict
-        JSON-serialisable summary (schema ``railvib-verify/1``).
+    summary : Summary or dict
+        The summary (schema ``railvib-verify/1``, ``docs/summary.schema.json``; a dict is written as it is).
     spectra : dict of str to ndarray, or None
         Arrays for ``spectra.npz`` (None: leave the file as it is). Stored
         uncompressed: float64 spectra barely compress (3 %) and zlib cost 1.1 s.
@@ -429,7 +541,7 @@ def write_outputs(out_dir: Path, summary: dict, spectra: dict | None) -> None:
     import io
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(out_dir / "summary.json", json.dumps(summary, indent=1, allow_nan=True).encode())
+    write_summary(out_dir / "summary.json", summary)
     if spectra is not None:
         buf = io.BytesIO()
         np.savez(buf, **spectra)
@@ -509,13 +621,13 @@ def _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings,
         mv["stationary_error"] = stationary_error(system_fe, (*ERROR_SPEEDS_KMH, speed * 3.6),
                                                   third_octave_bands(*mv["f_range_hz"], rule="centres"))
         timings["stationary_error"] = time.perf_counter() - tt
-    summary = {
-        "format": FORMAT, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "versions": _versions(), "system_toml": system.to_toml(), "speed_kmh": speed * 3.6, "seed": seed,
-        "synthesis": method, "timings_s": timings, "modes": modes, "moving_vs_fixed": cmp["moving_vs_fixed"],
-        "paper": paper, "exit": {"fixed_passed": bool(modes.get("fixed", {}).get("passed", True)),
-                                 "moving_passed": bool(modes.get("moving", {}).get("passed", True))},
-    }
+    summary = Summary(
+        format=FORMAT, created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        versions=_versions(), system_toml=system.to_toml(), speed_kmh=speed * 3.6, seed=seed,
+        synthesis=method, timings_s=timings, modes={m: ModeResult.from_dict(d) for m, d in modes.items()},
+        moving_vs_fixed=cmp["moving_vs_fixed"], paper=paper,
+        exit=Exit(fixed_passed=bool(modes.get("fixed", {}).get("passed", True)),
+                  moving_passed=bool(modes.get("moving", {}).get("passed", True))))
     # "What each idealisation costs" (freqsolver.audit, docs/audit.md) at the run's speed: 10 solves, 5 in the
     # moving frame, 1.2-3.2 s at 250 km/h on 2 cores (a few per cent of a run); the run's own moving and fixed
     # logs check the stationary-frame entry (verify.twin_audit.frame_rows); `verify audit` checks the others
@@ -530,15 +642,15 @@ def _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings,
         au = audit(system, [speed * 3.6], bands=third_octave_bands(*f_rng, rule="centres"))
     except ModelInputError as exc:  # e.g. a fixed-only run at a speed the moving frame refuses: no audit, say why
         au = None
-        summary["audit"] = {"skipped": f"the solver audit refused this system or speed: {exc}"}
+        summary = replace(summary, audit={"skipped": f"the solver audit refused this system or speed: {exc}"})
     if au is not None:
-        summary["audit"] = au.to_dict()
+        summary = replace(summary, audit=au.to_dict())
     if au is not None and cmp["moving_vs_fixed"]:
         from .twin_audit import TwinAudit, attach_audit
 
         rows = frame_rows(cmp["moving_vs_fixed"], au.channels)
         attach_audit(rows, au, speed * 3.6)
-        summary["audit"]["twin"] = TwinAudit(speed_kmh=speed * 3.6, rows=rows, confidence=float("nan")).to_dict()["rows"]
+        summary.audit["twin"] = TwinAudit(speed_kmh=speed * 3.6, rows=rows, confidence=float("nan")).to_dict()["rows"]
     timings["audit"] = time.perf_counter() - tt
     t = time.perf_counter()
     write_outputs(out_dir, summary, cmp["spectra"])
@@ -550,13 +662,12 @@ def _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings,
     timings["report"] = time.perf_counter() - t
     if recording is not None:
         t = time.perf_counter()
-        recording.close(psd_images=psd_images(out_dir), texts={"summary": summary_text(summary)})
+        recording.close(psd_images=psd_images(out_dir), texts={"summary": summary_text(summary.to_dict())})
         timings["rrd"] = time.perf_counter() - t  # what the recording added to this call's time
         if recording.background:
             timings["rrd_background"] = recording.worker_s  # the worker's own time, beside the report
-    summary["timings_s"] = timings
-    write_outputs(out_dir, summary, None)  # only the timings changed
-    return summary
+    write_outputs(out_dir, summary, None)  # only the timings changed (summary.timings_s is this dict)
+    return summary.to_dict()
 
 
 def summary_text(summary: dict, verbose: bool = True) -> str:

@@ -47,7 +47,7 @@ __all__ = [
     "KEY_CHANNELS", "FORMAT", "REPORT_NAME",
 ]
 
-FORMAT = "railvib-verify/1"
+from .summary import FORMAT  # noqa: E402 - the one home of the format string
 REPORT_NAME = "report.html"
 KEY_CHANNELS: tuple[str, ...] = (
     "carbody.bounce.acc", "carbody.pitch.acc", "bogie1.bounce.acc", "bogie1.pitch.acc",
