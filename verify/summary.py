@@ -27,6 +27,7 @@ The JSON Schema (draft 2020-12) is generated from these records and their docstr
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import re
 import sys
@@ -70,7 +71,12 @@ class SummaryError(ValueError):
 
     def __init__(self, where: str, value, allowed: str):
         self.where, self.value, self.allowed = where, value, allowed
-        super().__init__(f"{where}: {value!r} is not allowed; expected {allowed}")
+        if value is ABSENT:
+            super().__init__(f"{where}: missing; expected {allowed}")
+        else:
+            shown = repr(value)
+            shown = shown if len(shown) <= 80 else shown[:77] + "..."
+            super().__init__(f"{where}: {shown} is not allowed; expected {allowed}")
 
 
 # --------------------------------------------------------------------------- the records
@@ -385,8 +391,8 @@ class Summary(_Record):
         The system, as TOML (:meth:`freqsolver.params.System.to_toml`).
     speed_kmh : float
         Vehicle speed [km/h].
-    seed : int or None
-        Irregularity seed.
+    seed : int or str or None
+        Irregularity seed (``verify compare`` copies the log's metadata text, e.g. ``"3"``; None when unknown).
     synthesis : str or None
         Synthesis method of the logs.
     timings_s : dict of str to float
@@ -410,7 +416,7 @@ class Summary(_Record):
     versions: dict[str, str]
     system_toml: str
     speed_kmh: float
-    seed: int | None
+    seed: int | str | None
     synthesis: str | None
     timings_s: dict[str, float]
     modes: dict[str, ModeResult]
@@ -449,16 +455,19 @@ class Summary(_Record):
         return _from_json(cls, d, where)
 
 
+@functools.cache
 def _required(cls) -> tuple:
     """The keys a record must have: its fields without a default."""
     return tuple(f.name for f in _fields(cls) if f.default is dataclasses.MISSING and f.default_factory
                  is dataclasses.MISSING)
 
 
-def _fields(cls) -> list:
-    return [f for f in dataclasses.fields(cls) if f.name != "extra"]
+@functools.cache
+def _fields(cls) -> tuple:
+    return tuple(f for f in dataclasses.fields(cls) if f.name != "extra")
 
 
+@functools.cache
 def _hints(cls) -> dict:
     return typing.get_type_hints(cls, globalns=vars(sys.modules[__name__]))
 
@@ -483,14 +492,37 @@ def _to_json(v):
     return v
 
 
+_JSON_NAME = {float: "number", int: "integer", bool: "boolean", str: "string", type(None): "null", dict: "object",
+              list: "array"}
+
+
+def _is(v, tp) -> bool:
+    """Whether the parsed JSON value ``v`` has the plain type ``tp`` (a bool is no number; an integer is one)."""
+    if tp is float:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+    if tp is int:
+        return isinstance(v, int) and not isinstance(v, bool)
+    return isinstance(v, tp)
+
+
 def _from_json(tp, v, where: str):
-    """``v`` read as type ``tp`` (a record, a typed container, or plain JSON kept as it is)."""
-    if v is None:
-        return None
+    """``v`` read as type ``tp`` (a record, a typed container, or plain JSON kept as it is); a value of
+    the wrong JSON type raises :class:`SummaryError` naming its key path."""
     origin = typing.get_origin(tp)
+    if tp in _JSON_NAME:
+        if not _is(v, tp):
+            raise SummaryError(where, v, f"a JSON {_JSON_NAME[tp]}")
+        return v
     if origin in (typing.Union, types.UnionType):
-        rec = [a for a in typing.get_args(tp) if dataclasses.is_dataclass(a)]
-        return _from_json(rec[0], v, where) if rec and isinstance(v, dict) else v
+        args = typing.get_args(tp)
+        if v is None and type(None) in args:
+            return None
+        rec = [a for a in args if dataclasses.is_dataclass(a)]
+        if rec and isinstance(v, dict):
+            return _from_json(rec[0], v, where)
+        if not any(a in _JSON_NAME and _is(v, a) for a in args):
+            raise SummaryError(where, v, " or ".join(f"a JSON {_JSON_NAME.get(a, 'object')}" for a in args))
+        return v
     if dataclasses.is_dataclass(tp):
         if not isinstance(v, dict):
             raise SummaryError(where, v, f"a JSON object ({tp.__name__})")
@@ -498,18 +530,26 @@ def _from_json(tp, v, where: str):
         if missing:
             raise SummaryError(f"{where}.{missing[0]}", ABSENT, f"a required key of {tp.__name__}")
         hints = _hints(tp)
-        names = {f.name for f in _fields(tp)}
+        names = hints.keys() - {"extra"}
         kw = {k: _from_json(hints[k], x, f"{where}.{k}") for k, x in v.items() if k in names}
         return tp(**kw, extra={k: x for k, x in v.items() if k not in names})
     args = typing.get_args(tp)
-    if origin is dict and len(args) == 2 and dataclasses.is_dataclass(args[1]):
+    if origin is dict:
         if not isinstance(v, dict):
             raise SummaryError(where, v, "a JSON object")
-        return {k: _from_json(args[1], x, f"{where}.{k}") for k, x in v.items()}
-    if origin is tuple and isinstance(v, list):
-        if args and dataclasses.is_dataclass(args[0]):
-            return tuple(_from_json(args[0], x, f"{where}[{i}]") for i, x in enumerate(v))
-        return tuple(v)
+        if dataclasses.is_dataclass(args[1]):
+            return {k: _from_json(args[1], x, f"{where}.{k}") for k, x in v.items()}
+        for k, x in v.items():
+            _from_json(args[1], x, f"{where}.{k}")
+        return v
+    if origin in (list, tuple):
+        if not isinstance(v, list):
+            raise SummaryError(where, v, "a JSON array")
+        item = (lambda i: args[0]) if origin is list or args[-1] is Ellipsis else (lambda i: args[i])
+        if origin is tuple and args[-1] is not Ellipsis and len(v) != len(args):
+            raise SummaryError(where, v, f"a JSON array of {len(args)} items")
+        got = [_from_json(item(i), x, f"{where}[{i}]") for i, x in enumerate(v)]
+        return tuple(got) if origin is tuple else v
     return v
 
 

@@ -20,6 +20,7 @@ Hertz record, each with its interval (99 %). What each prediction gets right, as
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,6 +172,10 @@ def test_compare_a_hertz_log(tmp_path, baseline):
     out = tmp_path / "out"
     assert main(["compare", str(log), "--fmin", "8", "--no-rrd", "--out", str(out)]) in (0, 1)
     s = json.loads((out / "summary.json").read_text())
+    import jsonschema  # a Hertz summary is a railvib-verify/1 summary (docs/summary.schema.json)
+
+    schema = json.loads((Path(__file__).resolve().parents[2] / "docs" / "summary.schema.json").read_text())
+    jsonschema.validate(s, schema, cls=jsonschema.Draft202012Validator)
     con = s["modes"]["fixed"]["contact"]
     assert con["law"] == "hertz"
     eq = con["equivalent"]

@@ -8,6 +8,7 @@ and enough segments (the production default is 60 s from 1 Hz).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ import pytest
 from freqsolver import load_system
 from verify.cli import main
 from verify.pipeline import VerifyConfig, allowed_failures, run_verification
+
+SCHEMA = Path(__file__).resolve().parents[2] / "docs" / "summary.schema.json"
 
 
 @pytest.fixture(scope="module")
@@ -101,6 +104,23 @@ def test_outputs_exist_and_are_consistent(short_run):
         assert key in summary["timings_s"], key
 
 
+def test_summary_of_both_modes_matches_the_schema_and_the_records(short_run):
+    """The real fixed + moving summary validates against docs/summary.schema.json and reads into
+    verify.summary's records, written again byte for byte."""
+    import jsonschema
+
+    from verify.summary import LinesSummary, read_summary
+
+    out, summary = short_run
+    text = (out / "summary.json").read_text()
+    jsonschema.validate(json.loads(text), json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
+    s = read_summary(out / "summary.json")
+    mv = s.modes["moving"]
+    assert isinstance(mv.lines, LinesSummary) and mv.lines.n_checked == sum(len(c.lines) for c in mv.channels.values())
+    assert mv.analytic.startswith("moving frame") and s.modes["fixed"].analytic.startswith("stationary")
+    assert json.dumps(s.to_dict(), indent=1, allow_nan=True) == text
+
+
 def test_allowed_failures_is_the_binomial_quantile():
     from scipy import stats
 
@@ -146,3 +166,12 @@ def test_paper_command_writes_figures_claims_and_report(tmp_path, capsys):
     assert "claim" in html.lower() and "speed" in html.lower()
     out = capsys.readouterr().out
     assert "59 of 73 claims hold" in out
+    # its summary (no modes) is a railvib-verify/1 summary too
+    from verify.summary import ABSENT, read_summary
+
+    s = read_summary(tmp_path)
+    assert s.modes == {} and s.paper["claims"] and s.created is ABSENT and s.exit.moving_passed is ABSENT
+    import jsonschema
+
+    jsonschema.validate(json.loads((tmp_path / "summary.json").read_text()), json.loads(SCHEMA.read_text()),
+                        cls=jsonschema.Draft202012Validator)
