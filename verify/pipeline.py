@@ -4,7 +4,8 @@ Steps (each timed): solve the frequency-domain spectra; run the twin in the
 requested modes, logging to MCAP; read the logs (CRC-checked); Welch PSDs of
 every logged channel; compare per band with intervals right for the
 synthesis method; state the moving-vs-fixed difference; write
-``summary.json`` and ``spectra.npz``, ``report.html`` and ``recording.rrd``.
+``summary.json`` (the typed records of :mod:`verify.summary`) and ``spectra.npz``, ``report.html`` and
+``recording.rrd``.
 
 Identical physics: the analytic spectra are computed on the time model's own
 rail (Hermite elements, same number per bay): ``track.rail_model = "fe"``.
