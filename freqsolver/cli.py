@@ -16,9 +16,8 @@ from pathlib import Path
 
 from . import __version__
 from .channels import ALL_CHANNELS, psd_unit, require, unit
-from .cliutil import add_cluster_options
+from .cliopts import add_cluster_options, add_speed_option, add_system_options, parse_sets, system_from_args
 from .errors import ModelInputError
-from .params import load_system
 from .solver import check_frequencies, default_frequencies, solve
 
 __all__ = ["main", "build_parser", "parse_sets", "KEY_CHANNELS"]
@@ -65,13 +64,7 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 
 def _add_model_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model")
-    g.add_argument("--system", metavar="FILE", type=Path, default=None,
-                   help="system TOML file (tables vehicle, track, contact, irregularity, layout; "
-                        "'include' allowed); default: the packaged baseline, the paper's vehicle "
-                        "on the Zhai et al. (2004) track with the German low-interference spectrum")
-    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="sets",
-                   help="override one parameter by dotted key in SI units, e.g. track.fastener.k=1.2e8 "
-                        "[N/m]; repeatable; applied after --system")
+    add_system_options(g)
     g.add_argument("--coupling", choices=("coupled", "independent"), default="coupled",
                    help="'coupled': all four wheels on one infinite track; "
                         "'independent': each wheel on its own track (paper Eq. 8); default %(default)s")
@@ -143,8 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
             """),
         epilog="example:\n  freqsolver psd --speed-kmh 250 --set vehicle.primary.c=8e4 --out psd.csv --plot psd.png\n")
     _add_model_options(p)
-    p.add_argument("--speed-kmh", type=float, default=250.0, metavar="V",
-                   help="vehicle speed [km/h], > 0; default %(default)s (the paper's baseline)")
+    add_speed_option(p)
     _add_frame_option(p)
     _add_contact_options(p)
     p.add_argument("--channels", metavar="A,B,...", default=None,
@@ -209,8 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
             """),
         epilog="example:\n  freqsolver comfort --speed-kmh 300 --set irregularity.A_v=1.08e-6 --out comfort.csv\n")
     _add_model_options(p)
-    p.add_argument("--speed-kmh", type=float, default=250.0, metavar="V",
-                   help="vehicle speed [km/h], > 0; default %(default)s (the paper's baseline)")
+    add_speed_option(p)
     _add_frame_option(p)
     _add_contact_options(p)
     p.add_argument("--duration", type=float, default=300.0, metavar="S",
@@ -234,11 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
             and prints the largest change of each idealisation per speed. See docs/audit.md.
             """),
         epilog="example:\n  freqsolver audit --speeds 100,200,300 --set track.fastener.k=1.2e8 --out audit/\n")
-    g = p.add_argument_group("model")
-    g.add_argument("--system", metavar="FILE", type=Path, default=None,
-                   help="system TOML file; default: the packaged baseline")
-    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="sets",
-                   help="override one parameter by dotted key in SI units; repeatable; applied after --system")
+    add_system_options(p.add_argument_group("model"))
     p.add_argument("--speeds", metavar="V1,V2,...", default="100,150,200,250,300",
                    help="comma-separated speeds [km/h], each > 0; default %(default)s")
     p.add_argument("--fmin", type=float, default=1.0, metavar="HZ",
@@ -253,43 +240,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def parse_sets(items) -> dict[str, str]:
-    """Turn ``["a.b=1", ...]`` into ``{"a.b": "1"}`` (values are coerced by :func:`load_system`).
-
-    Parameters
-    ----------
-    items : iterable of str
-        The ``--set`` arguments, each ``KEY=VALUE``; a repeated key keeps the last value.
-
-    Returns
-    -------
-    dict of str to str
-
-    Raises
-    ------
-    ModelInputError
-        For an item without ``=`` or with an empty key or value.
-    """
-    out: dict[str, str] = {}
-    for item in items:
-        key, eq, value = item.partition("=")
-        key, value = key.strip(), value.strip()
-        if not eq or not key or not value:
-            raise ModelInputError("--set", item, "expected KEY=VALUE with a dotted parameter key, "
-                                  "e.g. track.fastener.k=1.2e8")
-        out[key] = value
-    return out
-
-
 def _load_system(args):
     """The system of --system with the --set overrides applied."""
-    sets = parse_sets(args.sets)
-    fname = sets.get("irregularity.file")
-    # A file named on the command line is relative to the working directory (the core resolves
-    # relative names against the system file's folder, then the packaged data).
-    if fname and not Path(fname).is_absolute() and Path(fname).exists():
-        sets["irregularity.file"] = str(Path(fname).resolve())
-    return load_system(args.system, sets)
+    return system_from_args(args)
 
 
 def _grid(args, system):

@@ -1,5 +1,6 @@
 """What the three command lines (freqsolver, timesim, verify) share: help formatting and
-the error contract (exit 2 with the field, the value and what is allowed; never a traceback)."""
+the error contract (exit 2 with the field, the value and what is allowed; never a traceback).
+The shared options themselves are declared in :mod:`freqsolver.cliopts`."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import os
 import sys
 from typing import Callable, Mapping
 
+from .cliopts import add_cluster_options  # re-exported: its home is freqsolver.cliopts
 from .errors import ModelInputError
 
 __all__ = ["HelpFormatter", "run_cli", "add_cluster_options"]
@@ -28,28 +30,6 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         if "default" in text or action.default in (None, False, [], argparse.SUPPRESS) or not action.option_strings:
             return text
         return text + " (default: %(default)s)"
-
-
-def add_cluster_options(p: argparse.ArgumentParser, unit: str) -> None:
-    """The Dask options of ``freqsolver sweep`` and ``verify campaign``: ``--scheduler`` or
-    ``--workers``, ``--resume``, ``--no-progress``.
-
-    Parameters
-    ----------
-    p : argparse.ArgumentParser
-    unit : str
-        What ``--resume`` skips, e.g. ``"chunks"`` or ``"tasks"``; the run is named from it.
-    """
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--scheduler", default=None, metavar="tls://HOST:PORT",
-                   help="submit to a running Dask scheduler (or give its scheduler JSON file); tls:// takes "
-                        "its certificates from Dask's configuration (distributed.comm.tls.ca-file, "
-                        ".client.cert, .client.key); tcp:// is unauthenticated: whoever reaches the port runs "
-                        "code on the workers, so a non-loopback tcp:// address is warned about")
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="size of the local cluster (default: one process per core)")
-    p.add_argument("--resume", action="store_true", help=f"continue in DIR, skipping finished {unit}")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run_cli(parser: argparse.ArgumentParser, commands: Mapping[str, Callable], prog: str, argv=None, *,

@@ -29,6 +29,7 @@ __all__ = [
     "SCHEMA",
     "read_spec_file",
     "check_keys",
+    "unknown_key",
     "VehicleParams",
     "RailParams",
     "SupportParams",
@@ -151,8 +152,36 @@ def read_spec_file(path: str | Path, folder: str, field_name: str, what: str) ->
         raise ModelInputError(field_name, str(path), f"not valid TOML ({exc})") from None
 
 
-def check_keys(where: str, raw: Mapping, allowed) -> None:
-    """Raise for the first key of ``raw`` not in ``allowed`` (field ``<where><key>``).
+def unknown_key(field: str, value: Any, key: str, allowed, what: str = "key", hint: str = "") -> ModelInputError:
+    """The one error for a key that is not allowed: ``unknown <what>; did you mean ...?; allowed: ...``.
+
+    Parameters
+    ----------
+    field : str
+        The field named in the message (e.g. the dotted path ``"sweep.n_sample"``).
+    value : object
+        The value given with the key.
+    key : str
+        The key as written, matched against ``allowed`` for the did-you-mean.
+    allowed : iterable of str
+        The keys allowed there.
+    what : str
+        ``"key"`` (of a file's table) or ``"parameter"`` (of the system, :data:`SCHEMA`).
+    hint : str
+        Appended in parentheses, e.g. how to write the key.
+
+    Returns
+    -------
+    ModelInputError
+        To raise.
+    """
+    allowed = sorted(allowed)
+    return ModelInputError(field, value, f"unknown {what}{suggest(key, allowed)}{f' ({hint})' if hint else ''}; "
+                           f"allowed: {', '.join(allowed)}")
+
+
+def check_keys(where: str, raw: Mapping, allowed, *, what: str = "key") -> None:
+    """Raise :func:`unknown_key` for the first key of ``raw`` not in ``allowed`` (field ``<where><key>``).
 
     Parameters
     ----------
@@ -160,11 +189,12 @@ def check_keys(where: str, raw: Mapping, allowed) -> None:
         Prefix of the field, e.g. ``"sweep."``.
     raw : mapping
     allowed : set of str
+    what : str
+        As :func:`unknown_key`.
     """
     for k in raw:
         if k not in allowed:
-            raise ModelInputError(f"{where}{k}", raw[k], "unknown key" + suggest(k, allowed) + "; allowed: "
-                                  + ", ".join(sorted(allowed)))
+            raise unknown_key(f"{where}{k}", raw[k], k, allowed, what)
 
 
 # ---------------------------------------------------------------------------
@@ -478,8 +508,42 @@ class System:
         return system_from_tree(tree, source=self.source, base_dir=None)
 
     def to_toml(self) -> str:
-        """The resolved parameter tree as TOML text (units in comments)."""
+        """The resolved parameter tree as TOML text (units in comments); :meth:`from_toml` reads it back."""
         return dumps_toml(self.tree, units=True)
+
+    @classmethod
+    def from_toml(cls, text: str, source: str = "<toml>", *, field: str = "system_toml") -> "System":
+        """The system of a TOML text that :meth:`to_toml` wrote (e.g. a log's ``system_toml``): its inverse.
+
+        The text stands alone (includes resolved, an ``irregularity.file`` absolute), so nothing is
+        looked up beside it; ``System.from_toml(s.to_toml(), s.source) == s``.
+
+        Parameters
+        ----------
+        text : str
+            The TOML text.
+        source : str
+            Provenance label of the result (:attr:`source`), e.g. ``"run.mcap (metadata)"``.
+        field : str
+            Field named in the error when the text is no TOML.
+
+        Returns
+        -------
+        System
+
+        Raises
+        ------
+        ModelInputError
+            The text is not TOML (field ``field``), or its tree does not validate (the dotted key).
+        """
+        try:
+            if not isinstance(text, str):
+                raise TypeError(f"{type(text).__name__}, not TOML text")
+            tree = tomllib.loads(text)
+        except (tomllib.TOMLDecodeError, TypeError) as exc:
+            raise ModelInputError(field, f"{source}: {exc}", "a system as TOML text, as System.to_toml writes it") \
+                from None
+        return system_from_tree(tree, source=source)
 
     @property
     def static_wheel_load(self) -> float:
@@ -595,8 +659,7 @@ def _coerce_value(key: str, value: Any) -> Any:
 def _apply_overrides(tree: dict, overrides: Mapping[str, Any]) -> None:
     for key, value in overrides.items():
         if key not in SCHEMA:
-            raise ModelInputError(key, value, "unknown parameter" + suggest(key, SCHEMA) + "; known keys: "
-                                  + ", ".join(sorted(SCHEMA)))
+            raise unknown_key(key, value, key, SCHEMA, "parameter")
         value = _coerce_value(key, value)
         parts = key.split(".")
         node = tree
@@ -667,10 +730,7 @@ def system_from_tree(tree: Mapping[str, Any], source: str = "<tree>", base_dir: 
     """
     tree = copy.deepcopy(dict(tree))
     flat = _flatten(tree)
-    for key, value in flat.items():
-        if key not in SCHEMA:
-            raise ModelInputError(key, value, "unknown parameter" + suggest(key, SCHEMA) + "; known keys: "
-                                  + ", ".join(sorted(SCHEMA)))
+    check_keys("", flat, SCHEMA, what="parameter")
     kind = flat.get("irregularity.kind", "german")
     if "irregularity.kind" in flat:
         _check("irregularity.kind", kind)

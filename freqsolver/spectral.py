@@ -12,7 +12,7 @@ import numpy as np
 
 from .errors import ModelInputError
 
-__all__ = ["band_integral", "third_octave"]
+__all__ = ["band_integral", "third_octave", "nominal_frequency"]
 
 
 def band_integral(f: np.ndarray, y: np.ndarray, band: tuple[float, float] | None) -> np.ndarray:
@@ -41,20 +41,67 @@ def band_integral(f: np.ndarray, y: np.ndarray, band: tuple[float, float] | None
     return np.trapezoid(yb, fb, axis=-1)
 
 
-def third_octave(f_lo: float, f_hi: float) -> np.ndarray:
-    """Base-10 third-octave bands (IEC 61260-1) whose centre lies in ``[f_lo, f_hi]``.
+_EDGE_RTOL = 1e-9  # a band centre or edge on the range's end counts as inside
+_NOMINAL = (1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0)
+
+
+def third_octave(f_lo: float, f_hi: float, *, rule: str = "centres") -> np.ndarray:
+    """Base-10 one-third-octave bands (IEC 61260-1) within ``[f_lo, f_hi]``: the one definition
+    (:func:`verify.bands.third_octave_bands` wraps it).
+
+    Mid-band frequencies ``fc = 1000 * 10^(n/10)`` Hz (n whole), edges ``fc 10^(-1/20)``, ``fc 10^(+1/20)``.
 
     Parameters
     ----------
     f_lo, f_hi : float
-        [Hz].
+        Range [Hz], finite, ``0 < f_lo <= f_hi``.
+    rule : {"centres", "edges"}
+        ``"centres"`` (default): the bands whose centre lies in the range (1-80 Hz gives the
+        bands 1 ... 80 Hz, 0.89-89.1 Hz). ``"edges"``: the bands whose both edges lie in it, so
+        every band is fully inside (1-80 Hz gives 1.25 ... 63 Hz, 1.12-70.8 Hz). Relative
+        tolerance 1e-9 at the range's ends.
 
     Returns
     -------
     ndarray, shape (n_bands, 3)
-        ``fc, f1, f2`` [Hz]: ``fc = 1000 * 10^(k/10)``, edges ``fc 10^(-+1/20)``.
+        ``fc, f1, f2`` [Hz] per band, increasing ``fc``.
+
+    Raises
+    ------
+    ModelInputError
+        A range that is not finite with ``0 < f_lo <= f_hi``, or an unknown ``rule``.
     """
-    k = np.arange(math.floor(10 * math.log10(f_lo / 1000)) - 1, math.ceil(10 * math.log10(f_hi / 1000)) + 2)
-    fc = 1000.0 * 10.0 ** (k / 10)
-    fc = fc[(fc >= f_lo * (1 - 1e-9)) & (fc <= f_hi * (1 + 1e-9))]
-    return np.stack([fc, fc * 10 ** (-1 / 20), fc * 10 ** (1 / 20)], axis=1)
+    lo, hi = float(f_lo), float(f_hi)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise ModelInputError("f_range", (f_lo, f_hi), "finite, 0 < f_lo <= f_hi [Hz]")
+    if rule not in ("edges", "centres"):
+        raise ModelInputError("rule", rule, "'edges' or 'centres'")
+    rows = []
+    for n in range(math.floor(10 * math.log10(lo / 1000)) - 2, math.ceil(10 * math.log10(hi / 1000)) + 3):
+        fc = 1000.0 * 10 ** (n / 10)  # Python's float power (libm pow), element by element: the same bits everywhere
+        f1, f2 = fc * 10 ** (-1 / 20), fc * 10 ** (1 / 20)
+        if rule == "edges":
+            ok = f1 >= lo * (1 - _EDGE_RTOL) and f2 <= hi * (1 + _EDGE_RTOL)
+        else:
+            ok = lo * (1 - _EDGE_RTOL) <= fc <= hi * (1 + _EDGE_RTOL)
+        if ok:
+            rows.append((fc, f1, f2))
+    return np.array(rows, dtype=float).reshape(-1, 3)
+
+
+def nominal_frequency(fc: float) -> float:
+    """IEC nominal label of a third-octave centre ``fc`` [Hz] (1, 1.25, 1.6, 2, 2.5, 3.15, 4, 5, 6.3, 8 x 10^k).
+
+    A centre that is not a third-octave one is rounded to 3 significant figures.
+
+    Parameters
+    ----------
+    fc : float
+        Band centre [Hz], > 0.
+    """
+    e = math.floor(math.log10(fc) + 1e-9)
+    m = fc / 10**e
+    best = min(_NOMINAL + (10.0,), key=lambda v: abs(math.log(m / v)))
+    if abs(math.log(m / best)) < 0.012:
+        return float(f"{best * 10**e:.4g}")
+    return float(f"{fc:.3g}")

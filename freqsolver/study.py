@@ -27,7 +27,7 @@ from types import MappingProxyType
 from typing import Any, Mapping
 
 from .errors import ModelInputError
-from .params import SCHEMA, System, data_path, load_system
+from .params import SCHEMA, System, check_keys, data_path, load_system, unknown_key
 from .result import RandomResponse
 from .solver import TrackCache, solve
 
@@ -114,11 +114,9 @@ def slugify(label: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
 
 
-def _unknown(where: str, keys, allowed) -> None:
-    extra = sorted(set(keys) - set(allowed))
-    if extra:
-        name = f"{where}.{extra[0]}" if where else extra[0]
-        raise ModelInputError(name, None, "unknown key in the study file; allowed: " + ", ".join(sorted(allowed)))
+def _unknown(where: str, raw: dict, allowed) -> None:
+    """:func:`freqsolver.params.check_keys` with the study file's dotted path (``<where>.<key>``)."""
+    check_keys(f"{where}." if where else "", raw, allowed)
 
 
 def _speed(where: str, value: Any) -> float:
@@ -142,8 +140,8 @@ def _case(where: str, raw: Any, baseline_speed: float) -> Case:
     for key, value in sets.items():
         # Quoted dotted keys arrive flat; unquoted ones (a.b.c = 1) arrive nested. Accept only flat.
         if key not in SCHEMA:
-            raise ModelInputError(f"{where}.set.{key}", value,
-                                  'unknown parameter (write dotted keys quoted: "track.fastener.k" = 4e7)')
+            raise unknown_key(f"{where}.set.{key}", value, key, SCHEMA, "parameter",
+                              hint='write dotted keys quoted: "track.fastener.k" = 4e7')
         overrides[key] = value
     return Case(label=label, speed_kmh=speed, overrides=MappingProxyType(overrides))
 
@@ -179,7 +177,7 @@ def load_studies(path: str | Path | None = None) -> dict[str, Study]:
     except OSError as exc:
         raise ModelInputError("--study-file", str(p), f"cannot be read ({exc})") from None
 
-    scalars = {k for k, v in raw.items() if not isinstance(v, dict)}
+    scalars = {k: v for k, v in raw.items() if not isinstance(v, dict)}
     _unknown("", scalars, _TOP_KEYS)
     if "baseline_speed_kmh" not in raw:
         raise ModelInputError("baseline_speed_kmh", None, "required: the speed [km/h] of cases that set none")

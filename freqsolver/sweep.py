@@ -31,7 +31,6 @@ import io
 import json
 import math
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,7 +42,7 @@ from .channels import unit as channel_unit
 from .errors import ModelInputError
 from .spectral import third_octave  # re-exported: its home is freqsolver.spectral
 from .io import atomic_write_bytes, atomic_write_text
-from .params import SCHEMA, check_keys, load_system, read_spec_file, system_from_tree
+from .params import SCHEMA, System, check_keys, load_system, read_spec_file
 
 __all__ = ["Sweep", "load_sweep", "sample", "evaluate_chunk", "run_sweep", "sobol_indices", "third_octave",
            "ishigami", "ISHIGAMI_INDICES"]
@@ -320,7 +319,7 @@ def evaluate_chunk(model: dict, names: tuple, X: np.ndarray) -> np.ndarray:
     from .solver import TrackCache, solve
 
     tune_allocator()  # a worker process is not a CLI: tune it as the CLIs do (idempotent)
-    base = system_from_tree(tomllib.loads(model["system_toml"]), source="sweep")
+    base = System.from_toml(model["system_toml"], source="sweep")
     f = np.asarray(model["f"])
     bands = np.asarray(model["bands"])
     cache = TrackCache()

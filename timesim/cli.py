@@ -7,11 +7,10 @@ import errno
 import sys
 from pathlib import Path
 
-from freqsolver.cli import parse_sets
+from freqsolver.cliopts import add_speed_option, add_system_options, system_from_args
 from freqsolver.cliutil import HelpFormatter as _Formatter
 from freqsolver.cliutil import run_cli
 from freqsolver.errors import ModelInputError
-from freqsolver.params import load_system
 
 __all__ = ["main", "build_parser"]
 
@@ -45,10 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--mode", choices=("fixed", "moving"), default="fixed",
                    help="fixed: the vehicle stands, the irregularity moves under it (freqsolver's assumption); "
                         "moving: the vehicle travels on a ring track")
-    r.add_argument("--system", metavar="FILE", default=None, help="system TOML file (default: packaged baseline)")
-    r.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a parameter by dotted key, e.g. track.fastener.k=1.2e8 (repeatable)")
-    r.add_argument("--speed-kmh", type=float, default=250.0, help="vehicle speed [km/h]")
+    add_system_options(r)
+    add_speed_option(r)
     r.add_argument("--duration", type=float, default=60.0, help="logged duration [s]")
     r.add_argument("--fs", type=float, default=2000.0, help="log sample rate [Hz]")
     r.add_argument("--dt", type=float, default=None,
@@ -86,12 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
                                     "log that `verify compare` reads. Options fill in run facts the file lacks.")
     im.add_argument("table", metavar="FILE", help="FILE.csv, FILE.parquet or FILE.pq")
     im.add_argument("--mode", choices=("fixed", "moving"), default=None, help="run mode (default: the file's, else fixed)")
-    im.add_argument("--speed-kmh", type=float, default=None, help="vehicle speed of the run [km/h]")
+    add_speed_option(im, default=None, when_none="the table's own, if it states one")
     im.add_argument("--method", choices=("random_phase", "gaussian"), default=None,
                     help="irregularity synthesis of the run (a measurement: gaussian)")
-    im.add_argument("--system", metavar="FILE", default=None, help="system TOML the run simulated")
-    im.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a parameter of that system (repeatable)")
+    add_system_options(im, of="the run", default="the table's own, if it names one (--set alone: the packaged "
+                       "baseline with the overrides)")
     im.add_argument("--out", required=True, metavar="RUN.mcap", help="output MCAP file")
 
     ex = sub.add_parser("export", formatter_class=_Formatter, help="write a log's channels as CSV or Parquet",
@@ -108,9 +104,7 @@ def _cmd_run(args) -> int:
 
     _check_run_out(args)
 
-    system = load_system(args.system, parse_sets(args.sets))
-    if not (args.speed_kmh > 0):
-        raise ModelInputError("--speed-kmh", args.speed_kmh, "must be > 0")
+    system = system_from_args(args)  # --speed-kmh is checked when parsed (freqsolver.cliopts)
     cfg = RunConfig(mode=args.mode, speed=args.speed_kmh / 3.6, duration=args.duration, fs=args.fs, dt=args.dt,
                     seed=args.seed, method=args.method, f_band=(args.fmin, args.fmax), ramp=args.ramp,
                     settle=args.settle, ne=args.elements_per_bay, ring_bays=args.ring_bays,
@@ -182,7 +176,7 @@ def _cmd_import(args) -> int:
     from .importer import import_table
     from .mcaplog import read_log
 
-    system = load_system(args.system, parse_sets(args.sets)) if (args.system or args.sets) else None
+    system = system_from_args(args) if (args.system or args.sets) else None
     out = import_table(args.table, args.out, mode=args.mode, speed_kmh=args.speed_kmh, method=args.method,
                        system=system)
     log = read_log(out)

@@ -10,7 +10,7 @@ import numpy as np
 
 from freqsolver import solve
 from freqsolver.errors import ModelInputError
-from freqsolver.params import System, system_from_tree
+from freqsolver.params import System
 
 __all__ = ["DEFAULT_NE", "fe_system", "analytic_spectra", "system_from_log"]
 
@@ -76,15 +76,8 @@ def system_from_log(log) -> System:
     ModelInputError
         The log carries no system, or one that does not parse or validate.
     """
-    import tomllib
-
     text = (getattr(log, "metadata", None) or {}).get("system_toml")
     if not text:  # e.g. a damaged or foreign log: say so, not KeyError
         raise ModelInputError("system_toml", f"{getattr(log, 'path', 'the log')}: no system in the metadata",
                               "a log of `timesim run` (or give --system and --speed-kmh)")
-    try:
-        tree = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelInputError("system_toml", f"{getattr(log, 'path', 'the log')}: {exc}",
-                              "the TOML `timesim run` writes into its metadata") from None
-    return system_from_tree(tree, source=f"{log.path} (metadata)")
+    return System.from_toml(text, source=f"{getattr(log, 'path', 'the log')} (metadata)")

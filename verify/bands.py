@@ -42,6 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from freqsolver.errors import ModelInputError
+from freqsolver.spectral import nominal_frequency  # re-exported: its home is freqsolver.spectral
+from freqsolver.spectral import third_octave as _third_octave
 
 from .welch import SpectralEstimate, WelchSettings, welch_covariance
 
@@ -58,27 +60,6 @@ __all__ = [
     "interp_loglog",
     "as_band",
 ]
-
-_NOMINAL = (1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0)
-_EDGE_RTOL = 1e-9
-
-
-def nominal_frequency(fc: float) -> float:
-    """IEC nominal label of a third-octave centre ``fc`` [Hz] (1, 1.25, 1.6, 2, 2.5, 3.15, 4, 5, 6.3, 8 x 10^k).
-
-    A centre that is not a third-octave one is rounded to 3 significant figures.
-
-    Parameters
-    ----------
-    fc : float
-        Band centre [Hz], > 0.
-    """
-    e = math.floor(math.log10(fc) + 1e-9)
-    m = fc / 10**e
-    best = min(_NOMINAL + (10.0,), key=lambda v: abs(math.log(m / v)))
-    if abs(math.log(m / best)) < 0.012:
-        return float(f"{best * 10**e:.4g}")
-    return float(f"{fc:.3g}")
 
 
 @dataclass(frozen=True)
@@ -129,9 +110,10 @@ class Band:
 
 
 def third_octave_bands(f_lo: float, f_hi: float, *, rule: str = "edges") -> list[Band]:
-    """Base-10 one-third-octave bands (IEC 61260-1) within a frequency range.
+    """Base-10 one-third-octave bands (IEC 61260-1) within a frequency range, as :class:`Band` objects.
 
-    ``fc = 1000 * 10^(n/10)`` Hz, edges ``fc 10^(-1/20)`` and ``fc 10^(1/20)``.
+    ``fc = 1000 * 10^(n/10)`` Hz, edges ``fc 10^(-1/20)`` and ``fc 10^(1/20)``: the bands of
+    :func:`freqsolver.spectral.third_octave` (the one definition), bit for bit.
 
     Parameters
     ----------
@@ -150,21 +132,7 @@ def third_octave_bands(f_lo: float, f_hi: float, *, rule: str = "edges") -> list
         Increasing ``fc``.
     """
     lo, hi = _range(f_lo, f_hi)
-    if rule not in ("edges", "centres"):
-        raise ModelInputError("rule", rule, "'edges' or 'centres'")
-    n0 = math.floor(10 * math.log10(lo / 1000)) - 2
-    n1 = math.ceil(10 * math.log10(hi / 1000)) + 2
-    out = []
-    for n in range(n0, n1 + 1):
-        fc = 1000.0 * 10 ** (n / 10)
-        f1, f2 = fc * 10 ** (-1 / 20), fc * 10 ** (1 / 20)
-        if rule == "edges":
-            ok = f1 >= lo * (1 - _EDGE_RTOL) and f2 <= hi * (1 + _EDGE_RTOL)
-        else:
-            ok = lo * (1 - _EDGE_RTOL) <= fc <= hi * (1 + _EDGE_RTOL)
-        if ok:
-            out.append(Band(fc=fc, f1=f1, f2=f2))
-    return out
+    return [Band(fc=float(fc), f1=float(f1), f2=float(f2)) for fc, f1, f2 in _third_octave(lo, hi, rule=rule)]
 
 
 def user_bands(edges) -> list[Band]:

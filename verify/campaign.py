@@ -40,7 +40,7 @@ from freqsolver import __version__
 from freqsolver.channels import ALL_CHANNELS
 from freqsolver.errors import ModelInputError
 from freqsolver.io import atomic_write_bytes, atomic_write_text
-from freqsolver.params import check_keys, data_path, load_system, read_spec_file, system_from_tree
+from freqsolver.params import System, check_keys, data_path, load_system, read_spec_file
 
 from .verdict import CHANNEL_FALSE_ALARM, binomial_ci  # binomial_ci re-exported: its home is verify.verdict
 from .validity import ROW_KEYS, first_failures, validity_html, validity_map, validity_rows
@@ -333,7 +333,7 @@ def run_task(spec: dict, log_dir: str | None, keep_logs: bool) -> dict:
     tune_allocator()  # a worker process is not a CLI: tune it as the CLIs do (idempotent)
     t0 = time.perf_counter()
     cfg = spec["config"]
-    system = system_from_tree(tomllib.loads(spec["system_toml"]), source=f"campaign:{spec['case']}")
+    system = System.from_toml(spec["system_toml"], source=f"campaign:{spec['case']}")
     mode = cfg["mode"]
     vc = VerifyConfig(speed=cfg["speed_kmh"] / 3.6, modes=(mode,), durations={mode: cfg["duration_s"]}, seed=cfg["seed"],
                       method=cfg["method"], fs=cfg["fs_hz"], f_range=tuple(cfg["f_range_hz"]),

@@ -8,9 +8,9 @@ import shlex
 import sys
 from pathlib import Path
 
-from freqsolver.cli import parse_sets
+from freqsolver.cliopts import add_cluster_options, add_speed_option, add_system_options, system_from_args
 from freqsolver.cliutil import HelpFormatter as _Formatter
-from freqsolver.cliutil import add_cluster_options, run_cli
+from freqsolver.cliutil import run_cli
 from freqsolver.errors import ModelInputError
 from freqsolver.io import make_folder, output_folder
 from freqsolver.interrupt import Interrupted
@@ -55,10 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", formatter_class=_Formatter, help="run both solvers and compare (the main job)",
                        description="Solve the spectra, simulate the twin, compare, and write DIR/ with the MCAP "
                                    "log(s), report.html, summary.json, spectra.npz and recording.rrd.")
-    r.add_argument("--system", metavar="FILE", default=None, help="system TOML file (default: packaged baseline)")
-    r.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a parameter by dotted key (repeatable)")
-    r.add_argument("--speed-kmh", type=float, default=250.0, help="vehicle speed [km/h]")
+    add_system_options(r)
+    add_speed_option(r)
     r.add_argument("--mode", choices=("fixed", "moving", "both"), default="both", help="time-model mode(s)")
     r.add_argument("--duration", type=float, default=None,
                    help="logged duration per mode [s] (default: fixed 60, moving 20)")
@@ -89,11 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "The system, speed, seed and synthesis method come from each file's run "
                                    "metadata; the options below supply (and override) them.")
     c.add_argument("logs", nargs="+", metavar="LOG", help="RUN.mcap, FILE.csv or FILE.parquet")
-    c.add_argument("--system", metavar="FILE", default=None,
-                   help="system TOML of the run (default: the log's, else the packaged baseline)")
-    c.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a parameter of that system (repeatable)")
-    c.add_argument("--speed-kmh", type=float, default=None, help="vehicle speed of the run [km/h] (default: the log's)")
+    add_system_options(c, of="the run", default="the log's, else the packaged baseline")
+    add_speed_option(c, default=None, when_none="the log's")
     c.add_argument("--method", choices=("random_phase", "gaussian"), default=None,
                    help="irregularity synthesis of the run (default: the log's, else gaussian, right for a measurement)")
     c.add_argument("--mode", choices=("fixed", "moving"), default=None, help="mode of the run (default: the log's, else fixed)")
@@ -168,10 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
                         epilog="examples:\n  verify audit --out aud\n"
                                "  verify audit --speed-kmh 300 --checks euler_bernoulli_rail --duration 80 --out aud300\n"
                                "  verify audit --irregularity-scale 36 --checks linear_contact --out aud-rough")
-    au.add_argument("--system", metavar="FILE", default=None, help="system TOML file (default: packaged baseline)")
-    au.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a parameter by dotted key (repeatable)")
-    au.add_argument("--speed-kmh", type=float, default=250.0, help="vehicle speed [km/h]")
+    add_system_options(au)
+    add_speed_option(au)
     au.add_argument("--checks", default="euler_bernoulli_rail,linear_contact,stationary_frame",
                     help="comma-separated idealisations the twin checks")
     au.add_argument("--duration", type=float, default=60.0, help="logged duration of the fixed runs [s]")
@@ -204,9 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
                                "(the report's footer)")
     pw.add_argument("power", metavar="POWER.toml", nargs="?", default="power.toml",
                     help="power file (or a packaged name)")
-    pw.add_argument("--system", metavar="FILE", default=None, help="the true model (default: packaged baseline)")
-    pw.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a parameter of the true model (repeatable)")
+    add_system_options(pw, of="the true model")
     pw.add_argument("--seeds", type=int, default=None, metavar="N", help="fixed-mode seeds (default: the file's)")
     pw.add_argument("--moving-seeds", type=int, default=None, metavar="N",
                     help="moving-mode seeds; 0 leaves the moving mode out (default: the file's)")
@@ -245,10 +236,8 @@ def _cmd_run(args) -> int:
     from .pipeline import VerifyConfig, run_verification, summary_text
     from .welch import check_record_length
 
-    _check_common(args)
-    if not args.speed_kmh > 0:
-        raise ModelInputError("--speed-kmh", args.speed_kmh, "must be > 0")
-    system = load_system(args.system, parse_sets(args.sets))
+    _check_common(args)  # --speed-kmh is checked when parsed (freqsolver.cliopts)
+    system = system_from_args(args)
     modes = ("fixed", "moving") if args.mode == "both" else (args.mode,)
     durations = {"fixed": 60.0, "moving": 20.0}
     if args.duration is not None:
@@ -288,7 +277,7 @@ def _cmd_compare(args) -> int:
         _check_input_file(p)
     out = Path(args.out) if args.out else Path(args.logs[0]).resolve().parent
     facts = {"mode": args.mode, "speed_kmh": args.speed_kmh, "method": args.method,
-             "system": load_system(args.system, parse_sets(args.sets)) if (args.system or args.sets) else None}
+             "system": system_from_args(args) if (args.system or args.sets) else None}
     with output_folder(out) as out:  # a failure removes what this command put there (copies, imports)
         logs = {}
         for p in args.logs:
@@ -478,9 +467,7 @@ def _cmd_audit(args) -> int:
     from .twin_audit import check_pairs
     from .welch import check_record_length
 
-    _check_common(args)
-    if not args.speed_kmh > 0:
-        raise ModelInputError("--speed-kmh", args.speed_kmh, "must be > 0")
+    _check_common(args)  # --speed-kmh is checked when parsed (freqsolver.cliopts)
     checks = check_pairs([c.strip() for c in args.checks.split(",") if c.strip()])
     for name, d in (("--duration", args.duration), ("--moving-duration", args.moving_duration)):
         if not d > 0:
@@ -490,7 +477,7 @@ def _cmd_audit(args) -> int:
         check_record_length(args.moving_duration, args.fmin, field="--moving-duration")
     if not args.irregularity_scale > 0:
         raise ModelInputError("--irregularity-scale", args.irregularity_scale, "must be > 0")
-    system = load_system(args.system, parse_sets(args.sets))
+    system = system_from_args(args)
     if "stationary_frame" in checks:
         from freqsolver.moving import check_moving_speed
 
@@ -536,7 +523,7 @@ def _cmd_power(args) -> int:
 
     from . import power as pw
 
-    true = load_system(args.system, parse_sets(args.sets))
+    true = system_from_args(args)
     study = pw.load_power(args.power, true)
     seeds = dict(study.seeds)
     for mode, n in (("fixed", args.seeds), ("moving", args.moving_seeds)):

@@ -311,13 +311,11 @@ def _log_summary(log, case: TimeCase) -> dict:
 
 def _run_case_uncached(case: TimeCase, system_toml: str | None) -> dict:
     from freqsolver import load_system
-    from freqsolver.params import system_from_tree
+    from freqsolver.params import System
     from timesim.mcaplog import read_log
     from timesim.run import run
 
-    import tomllib
-
-    system = load_system() if system_toml is None else system_from_tree(tomllib.loads(system_toml), source="golden")
+    system = load_system() if system_toml is None else System.from_toml(system_toml, source="golden")
     with tempfile.TemporaryDirectory(prefix="railvib-golden-") as d:
         path = Path(d) / f"{case.mode}.mcap"
         run(system, case.run_config(), path, progress=False)

@@ -142,8 +142,8 @@ def test_plot_option_writes_png(tmp_path):
     (["--set", "track.fastener.k=stiff"], "track.fastener.k"),        # non-numeric
     (["--set", "track.fastener.k"], "--set"),                         # no '='
     (["--set", "=1e8"], "--set"),
-    (["--speed-kmh", "0"], "speed_kmh"),
-    (["--speed-kmh", "-100"], "speed_kmh"),
+    (["--speed-kmh", "0"], "--speed-kmh"),                            # refused when parsed (freqsolver.cliopts)
+    (["--speed-kmh", "-100"], "--speed-kmh"),
     (["--fmin", "10", "--fmax", "10"], "fmax"),                       # fmin >= fmax
     (["--fmin", "0"], "fmin"),
     (["--fmax", "5000"], "fmax"),                                     # above 0.95 x pinned-pinned
@@ -184,8 +184,8 @@ def test_help_exits_0(argv, capsys):
 
 def test_help_text_explains_units_and_gives_examples(capsys):
     main(["psd", "--help"])
-    text = capsys.readouterr().out
-    for s in ("[km/h]", "one-sided", "(m/s^2)^2/Hz", "N^2/Hz", "default 250.0", "default 2000",
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps at the terminal's width
+    for s in ("[km/h]", "one-sided", "(m/s^2)^2/Hz", "N^2/Hz", "default: 250 km/h", "default 2000",
               "example", "--set", "track.fastener.k=1.2e8"):
         assert s in text, s
 
@@ -260,7 +260,8 @@ def test_python_dash_m(tmp_path):
     assert cols == ["f_hz", "contact1.force"] and data.shape == (120, 2)
     p = _run([sys.executable, "-m", "freqsolver", "psd", "--speed-kmh", "-1", "--out", "m2.csv"], tmp_path)
     assert p.returncode == 2
-    assert p.stderr.startswith("freqsolver: error: speed_kmh = -1.0") and "Traceback" not in p.stderr
+    assert p.stderr.splitlines()[-1] == ("freqsolver psd: error: argument --speed-kmh: -1 is not allowed: "
+                                         "a finite speed > 0 [km/h], e.g. 250") and "Traceback" not in p.stderr
 
 
 def test_installed_console_script(tmp_path):
