@@ -68,7 +68,7 @@ shows either a flat rail or a vehicle jumping metres. Both are stated in
     deflection under the four static wheel loads and ``w = phi @ d`` spreads
     the logged ``rail<j>.disp`` along x with the static deflection shapes
     ``phi``, both from the frequency solver's periodic track at 0.01 Hz
-    (:func:`track_statics`); ``r(x)`` is the irregularity profile, read from
+    (:func:`freqsolver.statics.track_statics`); ``r(x)`` is the irregularity profile, read from
     ``irregularity<j>.disp`` (wheel j sees ``r(v t - d_j)``, so the profile at
     x is what a wheel saw or will see ``(x - x_j)/v`` later).
 ``scene/track/irregularity``
@@ -122,7 +122,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -133,6 +132,7 @@ import rerun.blueprint as rrb
 
 from freqsolver import channels as vocab
 from freqsolver.io import part_path
+from freqsolver.statics import TrackStatics, track_statics  # re-exported: their home is freqsolver.statics
 
 from .report import KEY_CHANNELS
 
@@ -156,7 +156,7 @@ _COLORS = {
 
 @dataclass(frozen=True)
 class Geometry:
-    """Scene geometry of the vehicle on the track [m], from the system's TOML.
+    """Scene geometry of the vehicle on the track [m], from a :class:`freqsolver.params.System`.
 
     Attributes
     ----------
@@ -172,48 +172,27 @@ class Geometry:
         Wheel 1 position past the sleeper behind it (``layout.wheel1_offset``).
     """
 
-    lc: float = 17.5
-    lt: float = 2.5
-    radius: float = 0.4575
-    sleeper_spacing: float = 0.6
-    wheel1_offset: float = 0.3
+    lc: float
+    lt: float
+    radius: float
+    sleeper_spacing: float
+    wheel1_offset: float
 
     @classmethod
-    def from_toml(cls, text: str | None) -> "Geometry":
-        """Read the geometry from a system TOML text (a log's ``system_toml``).
-
-        Missing keys (or no text) keep the baseline values of the class defaults.
+    def from_system(cls, system) -> "Geometry":
+        """The geometry of a system (e.g. a log's, :func:`verify.analytic.system_from_log`).
 
         Parameters
         ----------
-        text : str or None
-            The TOML text.
+        system : freqsolver.params.System
 
         Returns
         -------
         Geometry
         """
-        if not text:
-            return cls()
-        d = tomllib.loads(text)
-
-        def get(*keys, default):
-            node = d
-            for k in keys:
-                if not isinstance(node, dict) or k not in node:
-                    return default
-                node = node[k]
-            try:
-                return float(node)
-            except (TypeError, ValueError):
-                return default
-
-        base = cls()
-        return cls(lc=get("vehicle", "geometry", "lc", default=base.lc),
-                   lt=get("vehicle", "geometry", "lt", default=base.lt),
-                   radius=get("vehicle", "wheelset", "radius", default=base.radius),
-                   sleeper_spacing=get("track", "sleeper_spacing", default=base.sleeper_spacing),
-                   wheel1_offset=get("layout", "wheel1_offset", default=base.wheel1_offset))
+        v = system.vehicle
+        return cls(lc=v.lc, lt=v.lt, radius=v.radius, sleeper_spacing=system.track.l,
+                   wheel1_offset=system.layout.wheel1_offset)
 
     @property
     def wheel_x(self) -> np.ndarray:
@@ -594,78 +573,9 @@ def _system_of(log):
     if log.metadata.get("system_toml"):
         try:
             return system_from_log(log), True
-        except (ValueError, tomllib.TOMLDecodeError):
+        except ValueError:  # ModelInputError: a system that does not parse or validate
             pass
     return load_system(), False
-
-
-@dataclass(frozen=True)
-class TrackStatics:
-    """The track model's quasi-static response at scene points (the frequency solver's periodic track).
-
-    Attributes
-    ----------
-    x : ndarray, shape (m,)
-        Points along the rail [m] (scene x = track x: sleeper n at ``n l``).
-    w0 : ndarray, shape (m,)
-        Static rail deflection under the four static wheel loads [m], z up (negative: down).
-    phi : ndarray, shape (m, 4)
-        Deflection shapes: rail deflection at ``x`` when the rail under wheel j deflects by 1 m and
-        under the other wheels by 0 (``R_xw R_ww^-1``, R the static receptance); ``w = phi @ d``
-        passes exactly through the deflections ``d`` under the wheels.
-    w0_wheels : ndarray, shape (4,)
-        ``w0`` under the wheels [m].
-    t_sleeper, t_ballast : float
-        Static sleeper and ballast deflection per unit rail deflection at the seat [-].
-    wheel_load : float
-        Static wheel load on the modelled rail [N].
-    """
-
-    x: np.ndarray
-    w0: np.ndarray
-    phi: np.ndarray
-    w0_wheels: np.ndarray
-    t_sleeper: float
-    t_ballast: float
-    wheel_load: float
-
-
-_STATIC_HZ = 0.01  # quasi-static: inertia terms are (0.01 Hz / 40 Hz, the lowest track mode)^2 ~ 6e-8 of stiffness
-
-
-def track_statics(system, x, wheel_x) -> TrackStatics:
-    """Static deflection and deflection shapes of the system's periodic track at points ``x``.
-
-    Computed with :class:`freqsolver.periodic.PeriodicTrack` (the frequency solver's
-    track, exact rail spans between the discrete supports) at 0.01 Hz.
-
-    Parameters
-    ----------
-    system : freqsolver.params.System
-    x : array_like, shape (m,)
-        Points along the track [m] (sleeper n at ``n l``).
-    wheel_x : array_like, shape (4,)
-        Wheel positions [m].
-
-    Returns
-    -------
-    TrackStatics
-    """
-    from freqsolver.periodic import PeriodicTrack
-
-    x = np.asarray(x, dtype=float)
-    wx = np.asarray(wheel_x, dtype=float)
-    others = x[np.min(np.abs(x[:, None] - wx[None, :]), axis=1) > 1e-9]  # each wheel point once
-    X = np.concatenate([wx, others])
-    resp = PeriodicTrack(system.track, [2 * np.pi * _STATIC_HZ]).response(X)
-    R = resp.R[:, :4, 0].real  # [m/N] deflection (down) at X per unit downward force at wheel k
-    P = system.static_wheel_load
-    where = np.argmin(np.abs(X[None, :] - x[:, None]), axis=1)
-    w0 = -(R @ np.full(4, P))  # z up
-    phi = R @ np.linalg.inv(R[:4])
-    return TrackStatics(x=x, w0=w0[where], phi=phi[where], w0_wheels=w0[:4],
-                        t_sleeper=float(resp.t_sleeper[0].real), t_ballast=float(resp.t_ballast[0].real),
-                        wheel_load=float(P))
 
 
 def _force_colors(f: np.ndarray, scale: float) -> np.ndarray:
@@ -679,12 +589,13 @@ def _force_colors(f: np.ndarray, scale: float) -> np.ndarray:
 class _Scene:
     """Per-frame geometry shared by the vehicle and the track: rail deflection, wheel heights, forces."""
 
-    def __init__(self, log, geo: Geometry, E: float, Et: float, rate: float, mode: str, rail_step: float = 0.2):
+    def __init__(self, log, geo: Geometry, statics: TrackStatics, E: float, Et: float, rate: float, mode: str,
+                 system_from_log: bool):
         self.log, self.geo, self.E, self.Et, self.rate, self.mode = log, geo, E, Et, rate, mode
         self.force_scale = 0.0  # [N] saturation of the force arrows' colour (set by _log_vehicle)
-        self.system, self.system_from_log = _system_of(log)
-        self.x = geo.rail_x(step=rail_step)
-        self.statics = track_statics(self.system, self.x, geo.wheel_x)
+        self.system_from_log = system_from_log  # False: the packaged baseline stood in (said in the notes)
+        self.x = statics.x
+        self.statics = statics
         self.rails = _Frames(log, [f"rail{j}.disp" for j in range(1, 5)], rate)
         st = self.statics
         if self.rails.ok:
@@ -956,6 +867,13 @@ def _log_track(rec, log, geo: Geometry, scene: _Scene) -> dict[str, int]:
             frames[plural] = n
         else:
             rec.log(bpath, rr.Boxes3D.from_fields(centers=centers[0]), static=True)
+    return frames
+
+
+def _log_scene(rec, log, geo: Geometry, scene: _Scene) -> dict[str, int]:
+    """Log the 3D scene (``scene/vehicle/*``, ``scene/track/*``); the frames logged per entity."""
+    frames = _log_vehicle(rec, log, geo, scene)
+    frames.update(_log_track(rec, log, geo, scene))
     return frames
 
 
@@ -1312,7 +1230,8 @@ class RecordingWriter:
         self.path = Path(path)
         self._part = part_path(self.path)
         self._log = log
-        self._geo = Geometry.from_toml(log.metadata.get("system_toml"))
+        system, from_log = _system_of(log)
+        self._geo = Geometry.from_system(system)
         self._layout = _layout(log, overview_hz, full_rate)
         self._series = self._layout.series
         if active_tabs is not None:
@@ -1325,9 +1244,10 @@ class RecordingWriter:
             rec.send_recording_name(name.replace("  ", " "))
             rec.log("scene", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             _log_signals(rec, log, self._layout)
-            self._scene = _Scene(log, self._geo, exaggeration, track_exaggeration, max_anim_rate_hz, mode, rail_step)
-            self._frames = _log_vehicle(rec, log, self._geo, self._scene)
-            self._frames.update(_log_track(rec, log, self._geo, self._scene))
+            statics = track_statics(system, self._geo.rail_x(step=rail_step), self._geo.wheel_x)
+            self._scene = _Scene(log, self._geo, statics, exaggeration, track_exaggeration, max_anim_rate_hz, mode,
+                                 from_log)
+            self._frames = _log_scene(rec, log, self._geo, self._scene)
         except BaseException:
             self.abort()
             raise

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from freqsolver import load_system
+from freqsolver.params import System
 from freqsolver.channels import group
 from timesim.mcaplog import Signal, SignalLog, read_log
 from timesim.run import RunConfig, run
@@ -270,7 +271,7 @@ def test_legacy_layout_keeps_every_channel_at_the_full_rate(logs, tmp_path):
         assert np.array_equal(rb.times(entity), sig.time_ns())
         assert np.array_equal(rb.component(entity, "Scalars:scalars", len(names))[:, names.index(name)], sig.values)
     assert rb.times("/scene/vehicle/carbody/body").size == 50
-    x = Geometry.from_toml(log.metadata["system_toml"]).rail_x(step=0.1)
+    x = Geometry.from_system(System.from_toml(log.metadata["system_toml"])).rail_x(step=0.1)
     assert rb.component("/scene/track/rail", "LineStrips3D:strips").size == 50 * 2 * x.size * 3
 
 
@@ -297,7 +298,7 @@ def test_animation_is_decimated_and_exaggerated(logs, tmp_path):
     np.testing.assert_allclose(quat[:, 1], np.sin(-E * beta / 2), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(quat[:, 3], np.cos(-E * beta / 2), rtol=1e-6)
     # the rail top under wheel j: Et x (static + logged deflection) + E x irregularity (the running surface)
-    geo = Geometry.from_toml(log.metadata["system_toml"])
+    geo = Geometry.from_system(System.from_toml(log.metadata["system_toml"]))
     st = track_statics(load_system(), geo.rail_x(), geo.wheel_x)
     x = geo.rail_x()
     pts = rb.component("/scene/track/rail", "LineStrips3D:strips").reshape(n_frames, 2, x.size, 3)
@@ -356,7 +357,7 @@ def test_track_statics_equal_the_time_models_static_solution(logs):
     from timesim.model import FixedModel
 
     system = load_system()
-    geo = Geometry.from_toml(logs["fixed"].metadata["system_toml"])
+    geo = Geometry.from_system(System.from_toml(logs["fixed"].metadata["system_toml"]))
     st = track_statics(system, geo.rail_x(), geo.wheel_x)
     fm = FixedModel(system, IntegratorSettings(dt=2.5e-4), ne=2)
     # the vehicle's weight alone (gravity on the ten vehicle coordinates): the track's own weight adds a
@@ -384,7 +385,7 @@ def test_moving_mode_log(logs, tmp_path):
     assert not any(e.startswith(("/signals/sleeper", "/signals/ballast")) for e in rb.entities)
     # the sleepers pass under the vehicle: between frames they move back by v dt (mod the spacing)
     xs = rb.component("/scene/track/sleepers", "Boxes3D:centers", None)
-    geo = Geometry.from_toml(log.metadata["system_toml"])
+    geo = Geometry.from_system(System.from_toml(log.metadata["system_toml"]))
     n_sl = xs.shape[1] // 3
     xs = xs.reshape(xs.shape[0], n_sl, 3)[:, :, 0]
     stride = anim_stride(log.signal("contact1.force").dt_ns, 30.0)
@@ -482,12 +483,17 @@ def test_writer_in_two_halves_cleans_up_after_itself(logs, tmp_path):
     assert "/psd/fixed/contact1.force" in rb.static and len(rb.blueprints) == 1 and not part.exists()
 
 
-def test_geometry_from_the_system_toml(logs):
-    geo = Geometry.from_toml(logs["fixed"].metadata["system_toml"])
+def test_geometry_from_the_system(logs):
+    geo = Geometry.from_system(System.from_toml(logs["fixed"].metadata["system_toml"]))
     assert (geo.lc, geo.lt, geo.radius, geo.sleeper_spacing, geo.wheel1_offset) == (17.5, 2.5, 0.4575, 0.6, 0.3)
     np.testing.assert_allclose(geo.wheel_x, [0.3, -2.2, -17.2, -19.7])
     np.testing.assert_allclose(geo.wheel_x - geo.sleeper_x, [0.3, 0.2, 0.2, 0.1], atol=1e-12)
-    assert Geometry.from_toml(None) == Geometry()
+    # one set of values, the system's: a changed system changes the scene (x_j = 0, lt, lc, lc + lt behind wheel 1)
+    other = Geometry.from_system(load_system(overrides={"vehicle.geometry.lc": 16.0, "layout.wheel1_offset": 0.1,
+                                                        "vehicle.wheelset.radius": 0.43}))
+    np.testing.assert_allclose(other.wheel_x, [0.1, -2.4, -15.9, -18.4], rtol=0, atol=1e-12)
+    assert other.radius == 0.43 and other.sleeper_spacing == 0.6
+    assert Geometry.from_system(load_system()) == geo  # the log's system is the baseline here
 
 
 @pytest.mark.parametrize("dt_ns, rate, k", [(500_000, 50.0, 40), (500_000, 2000.0, 1), (500_000, 5000.0, 1),
