@@ -81,7 +81,7 @@ def _add_frame_option(p: argparse.ArgumentParser) -> None:
                    help="'stationary': the paper's method (wheels fixed over the track, irregularity moving under "
                         "them); 'moving': the vehicle moving over the discrete supports (moving-load receptances, "
                         "sleeper passing, deterministic lines; no sleeper/ballast channels; about 0.3 s instead of "
-                        "~20 ms per solve); default %(default)s")
+                        "~20 ms of CPU per solve of 2000 frequencies); default %(default)s")
 
 
 def _add_contact_options(p: argparse.ArgumentParser) -> None:
@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_frame_option(p)
     _add_contact_options(p)
     p.add_argument("--channels", metavar="A,B,...", default=None,
-                   help="comma-separated channels to write (default: all 82, or the frame's 58 with --frame moving; "
+                   help="comma-separated channels to write (default: all 86, or the frame's 62 with --frame moving; "
                         "see 'freqsolver channels')")
     p.add_argument("--out", metavar="FILE.csv", type=Path, required=True,
                    help="CSV file to write (--frame moving: also FILE.lines.csv, the sleeper-passing lines)")
@@ -149,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "study", formatter_class=_Formatter,
-        help="run the paper's parameter studies (Figs 5-9) -> CSVs, PNGs, RMS table",
+        help="run the paper's parameter studies (Figs 5-9) -> CSVs, PNGs, comfort.csv; prints an RMS table",
         description=_DESCRIPTION + textwrap.dedent("""
             Runs every study of the study file (the paper's speed study and
             Tables 2-5) on the system (after --set), and writes

@@ -376,12 +376,18 @@ def _cmd_paper(args) -> int:
         with np.load(out / "spectra.npz", allow_pickle=False) as d:
             spectra = {k: d[k] for k in d.files}
     else:
+        from freqsolver import solve
+
         from .pipeline import _versions
 
-        summary = {"format": FORMAT, "versions": _versions(), "system_toml": load_system().to_toml(),
+        system = load_system()
+        summary = {"format": FORMAT, "versions": _versions(), "system_toml": system.to_toml(),
                    "speed_kmh": 250.0, "seed": None, "synthesis": None, "timings_s": {}, "modes": {},
                    "moving_vs_fixed": {}, "paper": paper, "exit": {"fixed_passed": True}}
-        spectra = {}
+        # spectra.npz beside the summary holds what it says, the stationary spectra (those of Fig. 4:
+        # the baseline at 250 km/h on the default grid), not an empty file; ~20 ms
+        base = solve(system, speed_kmh=250.0)
+        spectra = {"analytic_f": base.f, **{f"analytic/{ch}": base.psd(ch) for ch in base.channels}}
     write_outputs(out, summary, spectra)
     build_report(out)
     claims = paper["claims"]
