@@ -30,7 +30,6 @@ import hashlib
 import io
 import json
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -403,7 +402,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None, wo
         (n_samples, n_channels, n_bands) and, for a Saltelli sweep, ``sobol`` and ``top``
         (channel -> the three largest total indices over the whole band range).
     """
-    from .dask_adapter import TaskProgress, open_client, run_tasks
+    from .tasks import check_resume, run_keyed
 
     out = Path(out)
     cdir = out / "chunks"
@@ -412,24 +411,17 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None, wo
         Xc = sweep.X[i0:i0 + sweep.chunk]
         chunks[_chunk_key(sweep.model, sweep.names, Xc)] = (i0, Xc)
     done = {k for k in chunks if (cdir / f"{k}.npy").exists()}
-    if done and not resume:
-        raise ModelInputError("--out", str(out), f"already holds {len(done)} chunks of this sweep; pass --resume to "
-                              "continue it, or choose another folder")
+    check_resume(out, done, resume, "chunks of this sweep")
     cdir.mkdir(parents=True, exist_ok=True)
     todo = {k: (sweep.model, sweep.names, Xc) for k, (i0, Xc) in chunks.items() if k not in done}
-    wall = 0.0
-    errors: dict = {}
-    if todo:
-        def write(key, arr):
-            buf = io.BytesIO()
-            np.save(buf, np.asarray(arr, float))
-            atomic_write_bytes(cdir / f"{key}.npy", buf.getvalue())
 
-        with open_client(scheduler, workers) as client:
-            t0 = time.perf_counter()  # the throughput leaves out starting the cluster
-            bar = TaskProgress(len(todo), f"sweep {sweep.name}", skipped=len(done), enabled=progress)
-            errors = run_tasks(client, evaluate_chunk, todo, write, retries=2, progress=bar)
-            wall = time.perf_counter() - t0
+    def write(key, arr):
+        buf = io.BytesIO()
+        np.save(buf, np.asarray(arr, float))
+        atomic_write_bytes(cdir / f"{key}.npy", buf.getvalue())
+
+    errors, wall = run_keyed(evaluate_chunk, todo, write, label=f"sweep {sweep.name}", skipped=len(done),
+                             scheduler=scheduler, workers=workers, retries=2, progress=progress)
     if errors:
         raise RuntimeError(f"{len(errors)} sweep chunks failed: " + "; ".join(f"{k}: {v}" for k, v in errors.items()))
     rms = np.concatenate([np.load(cdir / f"{k}.npy") for k in chunks])

@@ -497,14 +497,12 @@ def run_campaign(campaign: Campaign, out: str | Path, *, scheduler: str | None =
         ``n_tasks``, ``skipped``, ``ran``, ``errors`` (key -> message), ``wall_s`` and
         the :func:`aggregate` figures.
     """
-    from freqsolver.dask_adapter import TaskProgress, open_client, run_tasks
+    from freqsolver.tasks import check_resume, run_keyed
 
     out = Path(out)
     tasks_dir = out / "tasks"
     done = _finished(tasks_dir) & set(campaign.tasks)
-    if done and not resume:
-        raise ModelInputError("--out", str(out), f"already holds {len(done)} finished tasks of this campaign; "
-                              "pass --resume to continue it, or choose another folder")
+    check_resume(out, done, resume, "finished tasks of this campaign")
     tasks_dir.mkdir(parents=True, exist_ok=True)
     manifest = {k: {"case": s["case"], "aliases": s["aliases"], "spectrum": s["spectrum"], **s["config"]}
                 for k, s in campaign.tasks.items()}
@@ -512,14 +510,12 @@ def run_campaign(campaign: Campaign, out: str | Path, *, scheduler: str | None =
                                                       "version": __version__, "tasks": manifest}, indent=1))
     todo = {k: (s, str((out / "logs").resolve()), campaign.keep_logs) for k, s in campaign.tasks.items() if k not in done}
     t0 = time.perf_counter()
-    errors: dict = {}
-    if todo:
-        def write(key, result):
-            atomic_write_bytes(tasks_dir / f"{key}.json", json.dumps(result, indent=None, allow_nan=True).encode())
 
-        with open_client(scheduler, workers) as client:
-            bar = TaskProgress(len(todo), f"campaign {campaign.name}", skipped=len(done), enabled=progress)
-            errors = run_tasks(client, run_task, todo, write, retries=campaign.retries, progress=bar)
+    def write(key, result):
+        atomic_write_bytes(tasks_dir / f"{key}.json", json.dumps(result, indent=None, allow_nan=True).encode())
+
+    errors, _ = run_keyed(run_task, todo, write, label=f"campaign {campaign.name}", skipped=len(done),
+                          scheduler=scheduler, workers=workers, retries=campaign.retries, progress=progress)
     if errors:
         atomic_write_text(out / "errors.json", json.dumps(errors, indent=1))
     agg = aggregate(out, campaign)
