@@ -35,18 +35,52 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sps
 
-import exudyn as exu
-from exudyn.itemInterface import NodeGenericODE2, ObjectGenericODE2
 
 from freqsolver.errors import ModelInputError
 from freqsolver.interrupt import deferred, requested
+
+
+def _import_exudyn():
+    """Import Exudyn, its AVX2 module ``exudynCPPfast`` unless ``TIMESIM_EXUDYN_MODULE=regular``.
+
+    ``exudynCPPfast`` (shipped in the same wheel: no range checks, AVX2) takes 25-30 % less CPU per step on
+    this model (``benchmarks/PROFILE_twin.md``); its vectorised sums round differently, so its logs differ
+    from the regular module's by round-off (largest difference 4e-11 of a channel's RMS on a fixed run) and
+    :func:`exudyn_version` names the module (``verify run --resume`` then tells the two apart). Exudyn
+    falls back to the regular module on a CPU without AVX2. Its import notice on stdout is swallowed
+    (stdout carries the commands' results).
+    """
+    import contextlib
+    import io
+    import os
+    import sys
+
+    if "exudyn" not in sys.modules and not hasattr(sys, "exudynFast"):
+        want = os.environ.get("TIMESIM_EXUDYN_MODULE", "fast").strip().lower()
+        if want not in ("fast", "regular"):
+            raise ModelInputError("TIMESIM_EXUDYN_MODULE", want, "must be 'fast' or 'regular'")
+        sys.exudynFast = want == "fast"
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                import exudyn
+        finally:
+            del sys.exudynFast
+    import exudyn
+
+    return exudyn
+
+
+exu = _import_exudyn()
+from exudyn.itemInterface import NodeGenericODE2, ObjectGenericODE2  # noqa: E402
 
 __all__ = ["IntegratorSettings", "LinearTwin", "MovingContactTwin", "ContactLaw", "exudyn_version"]
 
 
 def exudyn_version() -> str:
-    """Installed Exudyn version string."""
-    return exu.config.Version() if hasattr(exu, "config") else exu.__version__
+    """Installed Exudyn version string, with `` (exudynCPPfast)`` when the AVX2 module is loaded
+    (:func:`_import_exudyn`: its logs differ from the regular module's by round-off)."""
+    v = exu.config.Version() if hasattr(exu, "config") else exu.__version__
+    return v + (" (exudynCPPfast)" if getattr(exu, "_compiledModuleName", "") == "exudynCPPfast" else "")
 
 
 @dataclass(frozen=True)

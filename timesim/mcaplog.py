@@ -231,6 +231,7 @@ class SignalLogWriter:
                                   f"recover() / `timesim recover`, or delete it") from None
         try:
             self._writer = _mcap_writer(self._file, chunk_size, _COMPRESSION[compression])
+            self._add_message = _message_adder(self._writer)  # the preview's many small messages
             self._writer.add_metadata(RUN_RECORD, run)
             schema_id = self._writer.register_schema(SCHEMA_NAME, SchemaEncoding.Protobuf, signal_block_schema())
             self._chans: dict[str, _ChanState] = {}
@@ -401,8 +402,9 @@ class SignalLogWriter:
             self._emit(st, t0, dt, v)
         if self._preview is not None:  # in chunks of its own: read_log skips them (60 s log 0.67 -> 0.39 s CPU)
             self._writer.flush()  # ends the chunk in progress
+            add, ids = self._add_message, self._preview_ids
             for g, t, data in self._preview.messages(t0, dt, {st.name: v for st, v in items}):
-                self._writer.add_message(self._preview_ids[g], t, data, t)
+                add(ids[g], t, data, t)
             self._writer.flush()
 
     # -- ending
@@ -475,6 +477,58 @@ class SignalLogWriter:
     def __exit__(self, exc_type, exc, tb) -> bool:
         (self.close if exc_type is None else self.abort)()
         return False
+
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+
+
+def _message_adder(w: Writer) -> Callable:
+    """``add(channel_id, log_time, data, publish_time, sequence=0)``: what ``w.add_message`` does, for chunked
+    writing, in one struct pack per message instead of a ``Message`` record and six ``write`` calls.
+
+    The same statistics, chunk message indices and record bytes as mcap's own ``Writer.add_message``
+    (``tests/timesim/test_mcaplog.py`` compares the two files byte for byte): the Foxglove preview writes
+    ~1000 small messages per simulated second, and mcap's per-message cost was ~12 % of a fixed run
+    (``benchmarks/PROFILE_twin.md``). It reads the writer's private state, so an mcap whose ``Writer``
+    lacks it (another release) gets ``w.add_message`` itself.
+    """
+    try:
+        st = w._Writer__statistics
+        cb = w._Writer__chunk_builder
+        size = w._Writer__chunk_size
+        finalize = w._Writer__finalize_chunk
+        rw, counts = cb.record_writer, st.channel_message_counts
+        rw.write, rw.count, cb.message_indices, cb.num_messages  # noqa: B018 - the attributes this uses
+    except AttributeError:
+        return w.add_message
+    from mcap.records import MessageIndex
+
+    pack = _MESSAGE_HEAD.pack
+
+    def add(channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        if st.message_count == 0:
+            st.message_start_time = log_time
+        else:
+            st.message_start_time = min(log_time, st.message_start_time)
+        st.message_end_time = max(log_time, st.message_end_time)
+        counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0:
+            cb.message_start_time = log_time
+        else:
+            cb.message_start_time = min(cb.message_start_time, log_time)
+        cb.message_end_time = max(cb.message_end_time, log_time)
+        mi = cb.message_indices.get(channel_id)
+        if not mi:
+            mi = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        rw = cb.record_writer
+        mi.records.append((log_time, rw.count))
+        cb.num_messages += 1
+        rw.write(pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time) + data)
+        if rw.count > size:
+            finalize()
+
+    return add
 
 
 def _mcap_writer(f, chunk_size: int, compression: CompressionType) -> Writer:

@@ -23,7 +23,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message, Metadata
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 
 from timesim.mcaplog import (
@@ -576,3 +576,35 @@ def test_signal_and_preview_messages_lie_in_separate_chunks(tmp_path):
     log = read_log(path)
     for c, v in data.items():
         assert np.array_equal(log.signals[c].values, v)
+
+
+@pytest.mark.parametrize("chunk_size", [1 << 20, 300])
+def test_fast_message_adder_writes_the_bytes_of_mcaps_add_message(chunk_size):
+    """The preview's message adder (issue 19) writes the same file as mcap's ``Writer.add_message``, byte for
+    byte: statistics, chunk message indices and records, also when a chunk fills in the middle of a batch
+    (300 B chunks: a chunk every few messages); messages on several channels, out of time order."""
+    import io
+
+    from timesim.mcaplog import _mcap_writer, _message_adder
+
+    rng = np.random.default_rng(19)
+    msgs = [(int(c), int(t), rng.bytes(int(n)), int(s)) for c, t, n, s in
+            zip(rng.integers(0, 3, 200), rng.integers(0, 10**12, 200), rng.integers(0, 120, 200),
+                rng.integers(0, 2**32, 200))]
+    files = []
+    for fast in (False, True):
+        f = io.BytesIO()
+        w = _mcap_writer(f, chunk_size, CompressionType.NONE)
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        ids = [w.register_channel(f"c{i}", "json", sid) for i in range(3)]
+        add = _message_adder(w) if fast else w.add_message
+        assert (add == w.add_message) is not fast  # mcap 1.x's Writer: the fast path is taken
+        for c, t, data, s in msgs:
+            add(ids[c], t, data, t + 1, s)
+        w.flush()
+        for c, t, data, s in msgs[:5]:  # and after a flush, into a new chunk
+            add(ids[c], t, data, t, s)
+        w.finish()
+        files.append(f.getvalue())
+    assert files[0] == files[1]
+    assert len(files[0]) > 200 * 22
