@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import errno
 import math
+import numbers
 import platform
 import time
 from dataclasses import asdict, dataclass, field
@@ -32,7 +33,7 @@ from . import irregularity as irr
 from .exudyn_model import IntegratorSettings, exudyn_version
 from .mcaplog import SignalLogWriter
 
-__all__ = ["RunConfig", "RunSummary", "run", "check_run", "default_dt", "identity_metadata"]
+__all__ = ["RunConfig", "RunSummary", "run", "check_run", "run_system", "default_dt", "identity_metadata"]
 
 MAX_DT = 2.5e-4  # [s] largest default step: ~40 steps per period at 100 Hz, see docs
 
@@ -84,7 +85,9 @@ class RunConfig:
     ramp, settle : float
         Fade-in and settling time before logging [s].
     ne : int or None
-        Hermite elements per bay (None: the system's ``track.fe_elements_per_bay``).
+        Hermite elements per bay of the twin's rail. None: the system's ``track.fe_elements_per_bay``; a
+        number (default 2, what ``verify`` compares at) overrides that system value for the run, and the
+        log's system TOML then carries it (:func:`run_system`): one value, not two.
     margin_bays : int
         Free track beyond the outer wheels (``fixed``).
     ring_bays : int
@@ -154,6 +157,9 @@ class RunConfig:
             raise ModelInputError("method", self.method, "must be 'random_phase' or 'gaussian'")
         if self.contact not in ("linear", "hertz"):
             raise ModelInputError("contact", self.contact, "must be 'linear' or 'hertz'")
+        if self.ne is not None and not (isinstance(self.ne, numbers.Integral) and not isinstance(self.ne, bool) and self.ne >= 1):
+            raise ModelInputError("ne", self.ne, "must be a whole number >= 1 (Hermite elements per bay) or None "
+                                                 "(the system's track.fe_elements_per_bay)")
 
 
 @dataclass(frozen=True)
@@ -250,12 +256,33 @@ def identity_metadata(system: System, config: RunConfig) -> dict[str, str]:
     Returns
     -------
     dict of str to str
-        ``system_toml``, ``mode``, ``config`` (the whole :class:`RunConfig`), the versions and ``format``.
+        ``system_toml`` (of :func:`run_system`), ``mode``, ``config`` (the whole :class:`RunConfig`), the versions and ``format``.
     """
     from .mcaplog import FORMAT
 
+    system = run_system(system, config)  # the system the run simulates (config.ne in its TOML)
     return {"system_toml": system.to_toml(), "mode": config.mode, "config": repr(asdict(config)),
             **_versions(), "format": FORMAT}
+
+
+def run_system(system: System, config: RunConfig) -> System:
+    """The system a run simulates: ``system`` with ``track.fe_elements_per_bay`` set to ``config.ne`` when
+    that is given (the twin's rail takes its elements per bay from the system, so that a log's system TOML
+    and its ``elements_per_bay`` are one value).
+
+    Parameters
+    ----------
+    system : System
+    config : RunConfig
+
+    Returns
+    -------
+    System
+        ``system`` itself when ``config.ne`` is None or already the system's value.
+    """
+    if config.ne is None or int(config.ne) == system.track.fe_elements:
+        return system
+    return system.with_overrides({"track.fe_elements_per_bay": int(config.ne)})
 
 
 def check_run(system: System, config: RunConfig) -> None:
@@ -307,6 +334,7 @@ def run(system: System, config: RunConfig, out: str | Path, *, progress: bool = 
     RunSummary
     """
     check_run(system, config)
+    system = run_system(system, config)
     from .sizing import check_run_size
 
     if Path(out).is_dir() or part_path(out).is_dir():  # found before the run, not after it
@@ -325,7 +353,7 @@ def run(system: System, config: RunConfig, out: str | Path, *, progress: bool = 
     from .model import newton_settings
 
     integ = IntegratorSettings(dt=dt, **newton_settings(config.contact))
-    kw = {"ne": config.ne, "contact": config.contact}
+    kw = {"contact": config.contact}  # elements per bay: the system's (run_system)
     kw.update({"margin_bays": config.margin_bays} if config.mode == "fixed"
               else {"ring_bays": config.ring_bays, "speed": config.speed})
     model = Model(system, integ, **kw)

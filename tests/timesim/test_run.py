@@ -49,6 +49,32 @@ def test_fixed_log_is_complete(fixed_log):
     assert log.end["status"] == "complete"
 
 
+def test_elements_per_bay_one_value_from_the_system(fixed_log, tmp_path):
+    """Issue 18: the twin's rail takes its elements per bay from the run's system, so a log's system TOML
+    and its ``elements_per_bay`` are one value: the default ``ne = 2`` overrides the baseline's
+    ``track.fe_elements_per_bay = 4`` for the run and the log's TOML says 2; ``ne=None`` runs the system's
+    own 4; a bad ``ne`` is refused naming the field."""
+    from freqsolver.errors import ModelInputError
+    from timesim.run import identity_metadata, run_system
+
+    _, log = fixed_log
+    md = log.metadata
+    system = load_system()
+    assert system.track.fe_elements == 4
+    assert int(md["elements_per_bay"]) == tomllib.loads(md["system_toml"])["track"]["fe_elements_per_bay"] == 2
+    assert tomllib.loads(identity_metadata(system, RunConfig())["system_toml"])["track"]["fe_elements_per_bay"] == 2
+    cfg4 = RunConfig(mode="fixed", seed=4, ne=None, **SHORT)
+    assert run_system(system, cfg4) is system
+    assert run_system(system, RunConfig(ne=4)) is system
+    run(system, cfg4, tmp_path / "ne4.mcap", progress=False)
+    md4 = read_log(tmp_path / "ne4.mcap").metadata
+    assert int(md4["elements_per_bay"]) == tomllib.loads(md4["system_toml"])["track"]["fe_elements_per_bay"] == 4
+    assert int(md4["n_dof"]) > int(md["n_dof"])  # twice the rail elements: more coordinates
+    for bad in (0, 1.5, "2"):
+        with pytest.raises(ModelInputError, match="ne"):
+            RunConfig(ne=bad).validate()
+
+
 def test_same_seed_same_data_other_seed_other_data(tmp_path, fixed_log):
     _, log = fixed_log
     again = tmp_path / "again.mcap"
