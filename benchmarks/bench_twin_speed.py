@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_twin_speed.py [--mode fixed|moving|both] [--repeats 3] [--old-python PY]``
 or ``python benchmarks/bench_twin_speed.py --profile fixed|moving [--duration S]`` (the profile tables of
-``benchmarks/PROFILE_twin.md``).
+``benchmarks/PROFILE_twin.md``), or ``--split [--repeats N]`` (the uninstrumented CPU split of a fixed run).
 
 Each measurement is one ``timesim.run.run`` in a fresh child process (250 km/h, fs = 2000 Hz, the default
 dt = 2.5e-4 s, ramp 0.5 s + settle 0.5 s, seed 1, 2 elements per bay, the Foxglove preview on as ``timesim
@@ -135,7 +135,7 @@ def profile(mode: str, duration: float, top: int = 25) -> None:
     run(system, RunConfig(mode=mode, duration=0.05, ramp=0.0, settle=0.0, ne=2), Path(tempfile.mkdtemp()) / "w.mcap",
         progress=False)  # warm: imports and first-call costs out of the table
     with tempfile.TemporaryDirectory() as tmp:
-        pr = cProfile.Profile()
+        pr = cProfile.Profile()  # wall clock: a process_time timer costs a system call per event and skews it
         c0 = time.process_time()
         pr.enable()
         s = run(system, cfg, Path(tmp) / "p.mcap", progress=False)
@@ -162,7 +162,7 @@ def profile(mode: str, duration: float, top: int = 25) -> None:
               ("the rest (build, synthesis, solver start)", total - solve - max(calls - handover - inputs, 0.0)
                - handover - inputs)]
     T = s.simulated
-    print(f"profile: {mode}, {T:.1f} s simulated (250 km/h, dt {cfg.resolved_dt():g} s, log 2000 Hz, preview on, "
+    print(f"profile (wall seconds under cProfile): {mode}, {T:.1f} s simulated (250 km/h, dt {cfg.resolved_dt():g} s, log 2000 Hz, preview on, "
           f"2 elements per bay), Exudyn {exudyn_version()}; run() {total:.2f} s under cProfile, "
           f"{cpu / T:.3f} CPU s per simulated s")
     print("| where | s | s per simulated s | % of run |")
@@ -179,6 +179,51 @@ def profile(mode: str, duration: float, top: int = 25) -> None:
         print(f"| `{where}:{line}({name})` | {nc} | {tt:.3f} | {ct:.3f} | {100 * ct / total:.1f} |")
 
 
+def split_fixed(repeats: int = 3, steps: int = 20000) -> None:
+    """Uninstrumented CPU split of a fixed run (no profiler): the same model integrated (a) with a pre-step
+    function that does nothing (Exudyn's C++ alone: the floor of this model and solver), (b) with the twin's
+    step loop (load per step, state read every 2nd step, channels computed, nothing written), (c) the whole
+    ``run`` (also synthesis, MCAP and preview). Alternated in one process, medians, CPU per simulated s."""
+    import time
+
+    from freqsolver import load_system, tune_allocator
+    from timesim.exudyn_model import IntegratorSettings, _solve, exudyn_version
+    from timesim.model import FixedModel
+    from timesim.run import RunConfig, run
+
+    tune_allocator()
+    system = load_system()
+    integ = IntegratorSettings(dt=2.5e-4)
+    T = steps * integ.dt
+    zero = lambda k0, k1: (np.zeros((4, k1 - k0)),) * 3  # noqa: E731 - the load path costs the same for zeros
+    out = {"a": [], "b": [], "c": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats):
+            m = FixedModel(system, integ, ne=2, margin_bays=15)
+            c0 = time.process_time()
+            _solve(m.twin.mbs, integ, steps, lambda mbs, t: True, None, reuse_pattern=False, no_gc=True)
+            out["a"].append((time.process_time() - c0) / T)
+            m = FixedModel(system, integ, ne=2, margin_bays=15)
+            c0 = time.process_time()
+            m.simulate(steps, zero, lambda ks, ch: None, record_from=1, record_every=2)
+            out["b"].append((time.process_time() - c0) / T)
+            cfg = RunConfig(mode="fixed", duration=(steps - 4000) * integ.dt, fs=2000.0, seed=1, ramp=0.5, settle=0.5,
+                            ne=2)
+            c0 = time.process_time()
+            s = run(system, cfg, Path(tmp) / f"c{i}.mcap", progress=False)
+            out["c"].append((time.process_time() - c0) / s.simulated)
+    a, b, c = (float(np.median(out[k])) for k in "abc")
+    load = os.getloadavg()
+    print(f"fixed-mode CPU split, Exudyn {exudyn_version()}, {T:g} s simulated, medians of {repeats}  "
+          f"[load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}]")
+    print("| part | CPU s per simulated s | % of the run |")
+    print("|---|---:|---:|")
+    print(f"| Exudyn C++ alone (empty pre-step function) | {a:.3f} | {100 * a / c:.0f} |")
+    print(f"| + the step loop (load, state reads, channels) | {b - a:.3f} | {100 * (b - a) / c:.0f} |")
+    print(f"| + synthesis, MCAP signals and preview, model build | {c - b:.3f} | {100 * (c - b) / c:.0f} |")
+    print(f"| whole run | {c:.3f} | 100 |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mode", choices=("fixed", "moving", "both"), default="both")
@@ -187,10 +232,15 @@ def main(argv=None) -> int:
     ap.add_argument("--old-python", default=OLD_PYTHON, help="interpreter of the old install (main's)")
     ap.add_argument("--profile", choices=("fixed", "moving"), default=None,
                     help="instead: cProfile one run of this checkout and print the tables of benchmarks/PROFILE_twin.md")
+    ap.add_argument("--split", action="store_true",
+                    help="instead: the uninstrumented CPU split of a fixed run (C++ floor, step loop, logging)")
     ap.add_argument("--child", nargs=3, metavar=("MODE", "DURATION", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         child(args.child[0], float(args.child[1]), args.child[2])
+        return 0
+    if args.split:
+        split_fixed(args.repeats)
         return 0
     if args.profile:
         profile(args.profile, args.duration or DURATION[args.profile])

@@ -51,23 +51,22 @@ def _import_exudyn():
     (stdout carries the commands' results).
     """
     import contextlib
+    import importlib
     import io
     import os
     import sys
 
-    if "exudyn" not in sys.modules and not hasattr(sys, "exudynFast"):
-        want = os.environ.get("TIMESIM_EXUDYN_MODULE", "fast").strip().lower()
-        if want not in ("fast", "regular"):
-            raise ModelInputError("TIMESIM_EXUDYN_MODULE", want, "must be 'fast' or 'regular'")
-        sys.exudynFast = want == "fast"
-        try:
-            with contextlib.redirect_stdout(io.StringIO()):
-                import exudyn
-        finally:
-            del sys.exudynFast
-    import exudyn
-
-    return exudyn
+    if "exudyn" in sys.modules or hasattr(sys, "exudynFast"):  # imported already, or the caller chose
+        return importlib.import_module("exudyn")
+    want = (os.environ.get("TIMESIM_EXUDYN_MODULE") or "fast").strip().lower()
+    if want not in ("fast", "regular"):
+        raise ModelInputError("TIMESIM_EXUDYN_MODULE", want, "must be 'fast' or 'regular'")
+    sys.exudynFast = want == "fast"  # read by exudyn's __init__ only
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            return importlib.import_module("exudyn")
+    finally:
+        del sys.exudynFast
 
 
 exu = _import_exudyn()

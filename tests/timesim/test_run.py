@@ -175,3 +175,25 @@ def test_cli_run_and_info(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "contact1.force" in text and "complete" in text
     assert main(["--help"]) == 0
+
+
+def test_exudyn_module_choice_is_named_and_checked(tmp_path):
+    """TIMESIM_EXUDYN_MODULE: the default loads exudynCPPfast where the CPU has AVX2 and says so in
+    version_exudyn (its logs differ from the regular module's by round-off), without Exudyn's import notice
+    on stdout; 'regular' loads the regular module; anything else is refused with exit 2, naming the variable."""
+    import os
+
+    code = "from timesim.exudyn_model import exudyn_version; print(exudyn_version())"
+    env = dict(os.environ)
+    env.pop("TIMESIM_EXUDYN_MODULE", None)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    avx2 = "avx2" in open("/proc/cpuinfo").read().split() if sys.platform.startswith("linux") else False
+    assert out.splitlines() == [out.strip()]  # one line: the notice was swallowed
+    assert out.strip().endswith("(exudynCPPfast)") == avx2
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**env, "TIMESIM_EXUDYN_MODULE": "regular"}).stdout
+    assert "(" not in out and out.strip()
+    p = subprocess.run([sys.executable, "-m", "timesim.cli", "run", "--duration", "0.1", "--out", str(tmp_path / "x.mcap")],
+                       capture_output=True, text=True, env={**env, "TIMESIM_EXUDYN_MODULE": "turbo"})
+    assert p.returncode == 2 and "TIMESIM_EXUDYN_MODULE" in p.stderr and "turbo" in p.stderr
+    assert "Traceback" not in p.stderr
