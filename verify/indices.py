@@ -20,8 +20,10 @@ process with the analytic spectrum":
 - **Level crossings** (Rice): the count of up-crossings of a level is taken as Poisson with mean
   ``nu+ T``; the interval is its central quantile range (conservative for narrow-band signals
   at low levels, whose crossings are more regular than Poisson).
-- **Largest values** (Davenport): ``P(max <= x) = exp(-nu0 T exp(-x^2/2 sigma^2))``; the interval
-  is its central quantile range.
+- **Largest values** (Vanmarcke, :mod:`freqsolver.extremes`): the first-passage law with the
+  clumping correction for the bandwidth ``q`` and the moments of the sampled record; the interval is
+  its central quantile range (Poisson up-crossings, Davenport, put a narrow-band car body's maximum
+  too high: 97.5-98.2 % coverage where 99 % was claimed).
 
 - **Moving logs**: judged against the moving frame (:func:`analytic_for_log`); the deterministic
   sleeper-passing lines ``p f_s`` are fitted and subtracted from every channel first, so the
@@ -39,8 +41,9 @@ import math
 import numpy as np
 from scipy import signal, stats
 
-from freqsolver.comfort import (COMFORT_WINDOW_S, cc_quantile, floor_points, floor_psd, max_cdf, max_quantile,
-                                rice_rate, sperling_wz, weighting, weighting_sections, window_ms_moments)
+from freqsolver.comfort import (COMFORT_WINDOW_S, cc_quantile, floor_points, floor_psd, rice_rate, sperling_wz,
+                                weighting, weighting_sections, window_ms_moments)
+from freqsolver.extremes import max_law
 
 __all__ = ["weighting_sos", "settle_time", "apply_weighting", "upcrossings", "window_rms", "compare_indices",
            "indices_text", "analytic_for_log"]
@@ -262,7 +265,8 @@ def compare_indices(log, res, *, confidence: float = 0.99, window_s: float = COM
                                  _p2(stats.beta.cdf(U, k, n - k + 1), stats.beta.sf(U, k, n - k + 1)),
                                  family=name != "nmv_z"))  # N_MV,z = 6 x cc_p95: the same statistic
         m2 = float(np.trapezoid(f**2 * S, f))
-        _crossings(rows, "comfort", "acc", loc, a, m0, m2, T, alpha, "m/s^2", levels=(0.0, 1.0))
+        _crossings(rows, "comfort", "acc", loc, a, m0, m2, T, alpha, "m/s^2", levels=(0.0, 1.0),
+                   law=max_law(f, S, T, dt=1 / fs))
     P0 = res.system.static_wheel_load
     for j in wheels:
         name = f"contact{j}.force"
@@ -277,7 +281,8 @@ def compare_indices(log, res, *, confidence: float = 0.99, window_s: float = COM
         if name in lines_rec:
             _line_rows(rows, loc, lines_rec[name], f, S, m0, var, P0, alpha)
         m2 = float(np.trapezoid(f**2 * S, f))
-        _crossings(rows, "safety", "force", loc, fj, m0, m2, T, alpha, "N", levels=(0.0, 1.0, 2.0))
+        _crossings(rows, "safety", "force", loc, fj, m0, m2, T, alpha, "N", levels=(0.0, 1.0, 2.0),
+                   law=max_law(f, S, T, dt=1 / fs))
         # contact loss: episodes of f < -P0 are down-crossings of -P0 (up-crossings of P0 by -f), Poisson
         mu = float(rice_rate(m0, m2, P0)) * T
         lo_c, hi_c = stats.poisson.ppf([alpha / 2, 1 - alpha / 2], mu)
@@ -364,9 +369,10 @@ def _line_rows(rows, loc, rec, f, S, m0, var, P0, alpha):
     rows.append(_row("safety", "force_line_amp", loc, a_pred, a_est, llo, lhi, "N", how, pl))
 
 
-def _crossings(rows, group, what, loc, x, m0, m2, T, alpha, unit, levels):
+def _crossings(rows, group, what, loc, x, m0, m2, T, alpha, unit, levels, law):
+    """Rows of the up-crossing counts (Poisson, Rice's rate) and of the largest values (``law``:
+    :class:`freqsolver.extremes.MaxLaw` of the sampled record, Vanmarcke's clumping-corrected law)."""
     sigma = math.sqrt(m0)
-    nu0 = math.sqrt(m2 / m0)
     for k in levels:
         mu = float(rice_rate(m0, m2, k * sigma)) * T
         lo, hi = stats.poisson.ppf([alpha / 2, 1 - alpha / 2], mu)
@@ -374,15 +380,15 @@ def _crossings(rows, group, what, loc, x, m0, m2, T, alpha, unit, levels):
         name = f"{what}_nu0" if k == 0 else f"{what}_nu_{k:g}sigma"
         rows.append(_row(group, name, loc, mu / T, cnt / T, lo / T, hi / T, "1/s", "Poisson count",
                          _p2(stats.poisson.cdf(cnt, mu), stats.poisson.sf(cnt - 1, mu))))
-    nT = nu0 * T
-    lo, hi = max_quantile([alpha / 2, 1 - alpha / 2], sigma, nT)
-    med = float(max_quantile(0.5, sigma, nT))
+    nT = law.nu0T
+    lo, med, hi = law.quantile([alpha / 2, 0.5, 1 - alpha / 2])
     judged = nT >= MIN_NU0T
     for name, v, how in ((f"{what}_max", float(np.max(x)), "median and range of the largest value"),
                          (f"{what}_min_neg", float(-np.min(x)), "the same for -x (forces: the largest unloading)")):
-        U = float(max_cdf(v, sigma, nT))
+        U = float(law.cdf(v))
         if judged:
-            rows.append(_row(group, name, loc, med, v, lo, hi, unit, how + " (Poisson up-crossings)", _p2(U, 1 - U)))
+            rows.append(_row(group, name, loc, med, v, lo, hi, unit, how + f" (Vanmarcke, q = {law.q:.2f})",
+                             _p2(U, 1 - U)))
         else:  # the asymptotic law does not hold for so few crossings: report, do not judge
             rows.append(_row(group, name, loc, med, v, math.nan, math.nan, unit,
                              f"not judged: nu0 T = {nT:.3g} < {MIN_NU0T:g} expected zero up-crossings"))
