@@ -135,9 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
                                     "at 3 Hz / 5 % and 40 Hz / 2 %; 256 Hz, third-octave bands of 1-80 Hz). For each "
                                     "synthesis method, record length and nominal level, the measured coverage per band "
                                     "group (Welch bins per band: <=5, 6-20, >20) with its 95 % Clopper-Pearson "
-                                    "interval; 'ok' when the nominal level lies inside it. Writes DIR/calibration.csv "
-                                    "and prints the table. Takes about 20 s for 1000 records of every cell "
-                                    "(one core). Exit 0 (a measurement, not a gate).",
+                                    "interval; 'ok' when the nominal level lies inside it. Then every other figure with an "
+                                    "interval (verify/calibrate_figures.py: RMS, Wb RMS, Cc P95, maxima by Vanmarcke, "
+                                    "crossing counts, line amplitudes), the same way. Writes DIR/calibration.csv, "
+                                    "DIR/figures.csv and prints the tables. Exit 0 (a measurement, not a gate).",
                         epilog="examples:\n  verify calibrate --records 1000 --out cal          # the table of docs/verify.md\n"
                                "  verify calibrate --records 200 --durations 20 --method random_phase --tail chi2")
     cb.add_argument("--records", type=int, default=400, metavar="N",
@@ -151,8 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
     cb.add_argument("--tail", choices=("pearson3", "chi2"), default="pearson3",
                     help="random-phase interval shape: the harness's three-moment Pearson III, or the two-moment "
                          "chi-square it replaced (Gaussian logs always use the chi-square)")
+    cb.add_argument("--no-figures", action="store_true", help="band powers only (no RMS, maxima, lines, Cc P95)")
+    cb.add_argument("--fits", type=int, default=200, metavar="N", help="records per channel for the line figures")
     cb.add_argument("--no-progress", action="store_true", help="no progress line")
-    cb.add_argument("--out", default=".", metavar="DIR", help="folder for calibration.csv")
+    cb.add_argument("--out", default=".", metavar="DIR", help="folder for calibration.csv and figures.csv")
 
     au = sub.add_parser("audit", formatter_class=_Formatter,
                         help="what each idealisation costs, predicted and measured by the twin run both ways",
@@ -421,13 +424,18 @@ def _cmd_regress(args) -> int:
 
 def _cmd_calibrate(args) -> int:
     import csv
+    import io
 
+    from freqsolver.io import atomic_write_text
     from freqsolver.progress import ProgressLine
 
     from . import calibrate as cal
+    from . import calibrate_figures as calf
 
     if args.records < 1:
         raise ModelInputError("--records", args.records, "must be >= 1")
+    if args.fits < 0:
+        raise ModelInputError("--fits", args.fits, "must be >= 0")
     if not all(d > 0 for d in args.durations):
         raise ModelInputError("--durations", args.durations, "must be > 0 (s)")
     if not all(0 < p < 1 for p in args.levels):
@@ -448,22 +456,46 @@ def _cmd_calibrate(args) -> int:
         cells += cal.coverage(m, d, args.records, seed=args.seed, confidences=tuple(args.levels),
                               tail=args.tail if m == "random_phase" else "chi2")
         done[0] += 1
+    figs = []
+    for m, d in ([] if args.no_figures else cells_todo):
+        now[0] = f"figures, {m}, {d:g} s"
+        bar.redraw(force=True)
+        figs += calf.figure_coverage(m, d, args.records, seed=args.seed, confidences=tuple(args.levels),
+                                     max_fits=args.fits)
     now[0] = "done"
     bar.finish()
     out = make_folder(args.out)
     path = Path(out) / "calibration.csv"
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["method", "interval", "duration_s", "group", "confidence", "n", "covered", "coverage",
-                    "ci95_lo", "ci95_hi", "consistent", "records", "seed"])
-        for c in cells:
-            lo, hi = c.interval()
-            w.writerow([c.method, args.tail if c.method == "random_phase" else "chi2", c.duration_s, c.group,
-                        c.confidence, c.n, c.covered, f"{c.rate:.6f}", f"{lo:.6f}", f"{hi:.6f}",
-                        int(c.consistent), args.records, args.seed])
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(["method", "interval", "duration_s", "group", "confidence", "n", "covered", "coverage",
+                "ci95_lo", "ci95_hi", "consistent", "records", "seed"])
+    for c in cells:
+        lo, hi = c.interval()
+        w.writerow([c.method, args.tail if c.method == "random_phase" else "chi2", c.duration_s, c.group,
+                    c.confidence, c.n, c.covered, f"{c.rate:.6f}", f"{lo:.6f}", f"{hi:.6f}",
+                    int(c.consistent), args.records, args.seed])
+    atomic_write_text(path, buf.getvalue())
     print(cal.format_coverage_table(cells))
     print(f"{sum(c.consistent for c in cells)} of {len(cells)} cells have the nominal level inside the 95 % "
           f"interval; wrote {path}")
+    if figs:
+        pooled = calf.pool(figs)
+        buf = io.StringIO(newline="")
+        w = csv.writer(buf)
+        w.writerow(["figure", "channel", "method", "duration_s", "confidence", "n", "covered", "coverage",
+                    "ci95_lo", "ci95_hi", "consistent", "note", "records", "seed"])
+        for c in figs + pooled:
+            lo, hi = c.interval()
+            w.writerow([c.figure, c.channel, c.method, c.duration_s, c.confidence, c.n, c.covered,
+                        f"{c.rate:.6f}", f"{lo:.6f}", f"{hi:.6f}", "" if c.consistent is None else int(c.consistent),
+                        c.note, args.records, args.seed])
+        fpath = Path(out) / "figures.csv"
+        atomic_write_text(fpath, buf.getvalue())
+        print()
+        print(calf.format_figure_table(pooled))
+        print("band_rms: the band power's coverage above (the square root of both ends of the same interval); "
+              f"per channel in {fpath}")
     return 0
 
 
