@@ -34,7 +34,7 @@ from scipy.optimize import brentq
 
 from .errors import ModelInputError
 
-__all__ = ["spectral_moments", "bandwidth", "vanmarcke_cdf", "MaxLaw", "max_law"]
+__all__ = ["spectral_moments", "bandwidth", "vanmarcke_cdf", "MaxLaw", "max_law", "gaussian_maxima", "calibrated_law"]
 
 #: Vanmarcke's exponent of the bandwidth in the clumping term (q_e = q^1.2)
 Q_EXPONENT = 1.2
@@ -119,12 +119,16 @@ class MaxLaw:
         Bandwidth [-].
     duration_s : float
         Run length T [s].
+    theta : float
+        Factor on the rate of independent excursions (1: Vanmarcke's law as published;
+        :func:`calibrated_law` fits it for spectra with several modes).
     """
 
     sigma: float
     nu0: float
     q: float
     duration_s: float
+    theta: float = 1.0
 
     @property
     def nu0T(self) -> float:
@@ -133,7 +137,7 @@ class MaxLaw:
 
     def cdf(self, x):
         """``P(max <= x)``, x [unit] (float or ndarray)."""
-        return vanmarcke_cdf(np.asarray(x, dtype=float) / self.sigma, self.nu0T, self.q)
+        return vanmarcke_cdf(np.asarray(x, dtype=float) / self.sigma, self.theta * self.nu0T, self.q)
 
     def quantile(self, p):
         """The ``p`` quantile of the largest value [unit], ``p`` in (0, 1) (float or ndarray).
@@ -143,7 +147,7 @@ class MaxLaw:
         p = np.asarray(p, dtype=float)
         if np.any(~((p > 0) & (p < 1))):
             raise ModelInputError("p", p.tolist(), "probabilities strictly between 0 and 1")
-        n, q = self.nu0T, self.q
+        n, q = self.theta * self.nu0T, self.q
         hi = math.sqrt(2 * math.log(max(n, 1.0) + 1.0)) + 10.0  # far above any quantile with p < 1 - 1e-20
 
         def one(pp):
@@ -177,3 +181,114 @@ def max_law(f, psd, duration_s: float, dt: float | None = None) -> MaxLaw:
     if not (m0 > 0 and m2 > 0):
         raise ModelInputError("psd", (m0, m2), "a spectrum with positive power (m0, m2 > 0)")
     return MaxLaw(math.sqrt(m0), math.sqrt(m2 / m0), bandwidth(m0, m1, m2), float(duration_s))
+
+
+def gaussian_maxima(f, psd, duration_s: float, fs: float, n_records: int, rng, *, batch: int = 50) -> np.ndarray:
+    """Largest samples of seeded Gaussian records with a given PSD (exact Monte Carlo), and of ``-x``.
+
+    Each record is the first ``duration_s`` of a periodic Gaussian process (period 1 s longer): circular
+    complex normal FFT coefficients with ``E|X_k|^2`` matching ``S(f_k) df``, ``S`` linearly interpolated on
+    the FFT grid (zero outside ``f``).
+
+    Parameters
+    ----------
+    f : ndarray, shape (nf,)
+        [Hz].
+    psd : ndarray, shape (nf,)
+        One-sided PSD [unit^2/Hz].
+    duration_s : float
+        Record length [s].
+    fs : float
+        Sample rate [Hz].
+    n_records : int
+        Records.
+    rng : numpy.random.Generator
+        Seeded generator.
+    batch : int
+        Records per inverse FFT.
+
+    Returns
+    -------
+    ndarray, shape (2 n_records,)
+        ``max x`` of every record, then ``-min x`` [unit] (the same law by symmetry).
+    """
+    import scipy.fft as sfft
+
+    n = int(round(duration_s * fs))
+    N = sfft.next_fast_len(n + int(fs))
+    fg = np.arange(N // 2 + 1) * fs / N
+    S = np.interp(fg, np.asarray(f, float), np.asarray(psd, float), left=0.0, right=0.0)
+    S[0] = 0.0
+    sd = np.sqrt(S * fs / N) / 2 * N  # Re(X e^{i theta}) has variance E|X|^2 / 2; irfft's 2/N on each line
+    hi, lo = np.empty(n_records), np.empty(n_records)
+    for i in range(0, n_records, batch):
+        r = min(batch, n_records - i)
+        X = (rng.standard_normal((r, fg.size)) + 1j * rng.standard_normal((r, fg.size))) * sd
+        x = sfft.irfft(X, n=N, axis=1)[:, :n]
+        hi[i:i + r], lo[i:i + r] = x.max(axis=1), -x.min(axis=1)
+    return np.concatenate([hi, lo])
+
+
+#: records and block length of the Monte Carlo behind :func:`calibrated_law`, and its fitted quantile levels
+CALIBRATION_RECORDS = 2000
+CALIBRATION_BLOCK_S = 10.0
+FIT_LEVELS = np.array([0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 0.95])
+
+
+def calibrated_law(f, psd, duration_s: float, fs: float, *, n_records: int = CALIBRATION_RECORDS,
+                   block_s: float = CALIBRATION_BLOCK_S, seed: int = 0) -> MaxLaw:
+    """Vanmarcke's law with its rate and scale fitted to exact Monte Carlo (spectra with several modes).
+
+    Vanmarcke's clumping term sees one envelope. A spectrum with a slow mode carrying the variance and a
+    fast one carrying the crossings (the car-body floor: bounce/pitch near 1 Hz and the bogie's modes,
+    q ~ 0.77) crosses a high level in clumps riding on the slow swell, which no bandwidth parameter shows:
+    the published law (like Poisson's) puts the maximum too high, and covers 98.2 % at a nominal 99 %
+    (measured on 1200 maxima of Gaussian records of the baseline floor spectrum at 250 km/h, 60 s, 2 kHz).
+    Here the law keeps its shape (a Gumbel in ``r^2 / 2`` with Vanmarcke's start and clumping terms) and
+    two parameters are fitted by least squares to the 5-95 % quantiles of ``2 n_records`` maxima of seeded
+    Gaussian records of ``min(duration_s, block_s)`` (:func:`gaussian_maxima`): the rate factor
+    ``theta`` (which, fitted on blocks, scales with the run length) and a scale on ``sigma``. Measured on
+    the calibration channels (``tests/freqsolver/test_extremes.py``, ``docs/verify.md``): coverage
+    89-91 % and 98.8-99.3 % at 90 and 99 % where the published law gives 76-86 % and 93-98 %; with 300
+    records instead of 2000 the fit's own noise moves the coverage by 1-3 %. Cost: ``n_records`` records of
+    ``block_s`` (2000 x 10 s at 2 kHz: 4e7 samples, ~2 s), which is why ``verify`` itself uses the published
+    law. Deterministic for a given ``seed``.
+
+    Parameters
+    ----------
+    f : ndarray, shape (nf,)
+        [Hz].
+    psd : ndarray, shape (nf,)
+        One-sided PSD [unit^2/Hz].
+    duration_s : float
+        Run length [s].
+    fs : float
+        Sample rate of the judged record [Hz] (the Monte Carlo samples at it; the moments are the sampled
+        record's).
+    n_records : int
+        Monte Carlo records.
+    block_s : float
+        Longest Monte Carlo record [s].
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    MaxLaw
+    """
+    from scipy.optimize import least_squares
+
+    base = max_law(f, psd, duration_s, dt=1 / fs)
+    Tb = min(float(duration_s), float(block_s))
+    mx = gaussian_maxima(f, psd, Tb, fs, n_records, np.random.default_rng(seed)) / base.sigma
+    r_emp = np.quantile(mx, FIT_LEVELS)
+    n_b = base.nu0 * Tb
+
+    def resid(v):  # v = (ln theta, ln scale): the law's quantile levels at the empirical quantiles
+        return vanmarcke_cdf(r_emp / math.exp(v[1]), math.exp(v[0]) * n_b, base.q) - FIT_LEVELS
+
+    fit = least_squares(resid, x0=[0.0, 0.0], bounds=([math.log(1e-4), -1.0], [math.log(1e2), 1.0]), xtol=1e-12)
+    if not fit.success:  # keep the published law
+        return base
+    th, sc = (math.exp(v) for v in fit.x)
+    return MaxLaw(base.sigma * sc, base.nu0, base.q, base.duration_s, th)

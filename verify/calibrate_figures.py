@@ -16,7 +16,10 @@ and judged against the interval ``verify`` gives it from the analytic spectrum:
   order statistic with the beta law mapped through the window's scaled chi-square. Not judged with fewer
   than two windows (10 s records: one window after the 3.9 s transient).
 - ``maximum``, ``minimum``: the largest sample and minus the smallest against Vanmarcke's law
-  (:mod:`freqsolver.extremes`, the moments of the sampled record).
+  (:mod:`freqsolver.extremes`, the moments of the sampled record), as verify judges them.
+- ``maximum_mc``: the largest sample against :func:`freqsolver.extremes.calibrated_law` (Vanmarcke's shape,
+  rate and scale fitted to 2000 seeded Gaussian records of the analytic spectrum; too slow for verify's
+  post-processing budget, shown here as the correction that holds for spectra with several modes).
 - ``nu0_count``, ``nu1s_count``: zero and +1 sigma up-crossing counts against Poisson with Rice's mean, the
   rate of the sampled record (``m2`` of :func:`freqsolver.extremes.spectral_moments` with ``dt``: at 256 Hz
   the identity channel's crossings up to 120 Hz are partly missed between samples; at 2 kHz verify's
@@ -44,7 +47,7 @@ import numpy as np
 from scipy import signal, stats
 
 from freqsolver.comfort import COMFORT_WINDOW_S, cc_quantile, rice_rate, window_ms_moments
-from freqsolver.extremes import max_law, spectral_moments
+from freqsolver.extremes import calibrated_law, max_law, spectral_moments
 
 from . import calibrate as _cal
 from .indices import MIN_NU0T, settle_time, weighting_sos
@@ -53,7 +56,7 @@ from .moving_frame import LINE_WINDOW, fit_line_with_inputs, fit_lines, line_int
 __all__ = ["FIGURES", "LINE_HZ", "LINE_NC", "FigureCell", "figure_coverage", "pool", "format_figure_table"]
 
 #: figure kinds measured here (band power and band RMS: :func:`verify.calibrate.coverage`)
-FIGURES = ("rms", "wb_rms", "cc_p95", "maximum", "minimum", "nu0_count", "nu1s_count", "line_amp",
+FIGURES = ("rms", "wb_rms", "cc_p95", "maximum", "minimum", "maximum_mc", "nu0_count", "nu1s_count", "line_amp",
            "line_amp_inputs")
 #: frequency of the added line [Hz] (between synthesis lines, away from the oscillators' resonances)
 LINE_HZ = 12.34
@@ -147,6 +150,8 @@ class _Analytic:
         law = max_law(f, S, n_rec / fs, dt=1 / fs)
         self.nu0T = law.nu0T
         self.mx = [law.quantile([x, 1 - x]) for x in a]
+        mc = calibrated_law(f, S, n_rec / fs, fs, seed=11)
+        self.mx_mc = [mc.quantile([x, 1 - x]) for x in a]
         m0, _, m2 = spectral_moments(f, S, dt=1 / fs)  # Rice's rate of the sampled record (as the maxima)
         self.sigma = math.sqrt(m0)
         T = n_rec / fs
@@ -253,8 +258,9 @@ def _values(x, u, ana, fs, t, phase, figures, n_fits) -> dict:
             out["cc_p95"] = np.sort(w, axis=1)[:, ana.k - 1]
         else:
             out["cc_p95"] = None
-    if "maximum" in figures or "minimum" in figures:
+    if {"maximum", "minimum", "maximum_mc"} & set(figures):
         out["maximum"], out["minimum"] = x.max(axis=1), -x.min(axis=1)
+        out["maximum_mc"] = out["maximum"]
     for lev, name in ((0.0, "nu0_count"), (1.0, "nu1s_count")):
         if name in figures:
             z = lev * ana.sigma
@@ -281,6 +287,8 @@ def _limits(fig, ana, i):
         return ana.cc[i]
     if fig in ("maximum", "minimum"):
         return ana.mx[i]
+    if fig == "maximum_mc":
+        return ana.mx_mc[i]
     if fig == "nu0_count":
         return ana.cnt[0.0][i]
     if fig == "nu1s_count":

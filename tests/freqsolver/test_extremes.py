@@ -113,3 +113,35 @@ def test_cdf_quantile_round_trip_and_bad_input():
             L.quantile(bad)
     with pytest.raises(ModelInputError, match="duration_s"):
         max_law(np.array([0.0, 1.0]), np.array([1.0, 1.0]), -1.0)
+
+
+def _osc40(f):
+    """Two modes: calibrate's osc40 channel (the f^-2 input's 1-2 Hz swell under a 40 Hz, 2 % resonance)."""
+    r = f / 40.0
+    H2 = np.abs((1 + 0.04j * r) / (1 - r**2 + 0.04j * r)) ** 2
+    return np.where((f >= 0.667) & (f <= 120.0), H2 * 1e-6 / (1 + (f / 2.0) ** 2), 0.0)
+
+
+def test_calibrated_law_covers_a_two_mode_spectrum():
+    """The osc40 spectrum (q = 0.55, variance in the swell, crossings at 40 Hz), 10 s at 256 Hz: against 1500
+    independent seeded records (3000 maxima: max x and -min x), the published law's 90 % interval covers
+    far below the binomial acceptance region of 0.90 (measured 76 %), the Monte Carlo-fitted law's 90 % and
+    99 % intervals lie inside the region of their level (tail 1e-4; the count of max and -min of one record
+    are dependent, which widens the count's spread by at most sqrt 2: the region is widened so)."""
+    from freqsolver.extremes import calibrated_law, gaussian_maxima
+
+    f = np.linspace(0.5, 125, 20000)
+    S = _osc40(f)
+    law = calibrated_law(f, S, 10.0, 256.0, seed=1)
+    V = max_law(f, S, 10.0, dt=1 / 256)
+    mx = gaussian_maxima(f, S, 10.0, 256.0, 1500, np.random.default_rng(99))
+    n = mx.size
+    for c in (0.90, 0.99):
+        a = (1 - c) / 2
+        lo, hi = law.quantile([a, 1 - a])
+        k = int(np.sum((mx >= lo) & (mx <= hi)))
+        half = 3.9 * math.sqrt(2 * n * c * (1 - c))  # 3.9 sd: two-sided 1e-4; sqrt 2: max and min per record
+        assert abs(k - n * c) <= half, (c, k / n)
+    vlo, vhi = V.quantile([0.05, 0.95])
+    assert np.sum((mx >= vlo) & (mx <= vhi)) < n * 0.9 - 3.9 * math.sqrt(2 * n * 0.09)
+    assert 0.3 < law.theta < 0.8  # fewer independent excursions than zero crossings
