@@ -169,6 +169,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from freqsolver.errors import ModelInputError
 
+from . import tails as _tails
 from .bands import Band, _powerlaw_segments, as_band, band_bins, integrate_loglog, interp_loglog, third_octave_bands
 from .welch import SpectralEstimate, WelchSettings, n_segments, settings_for, welch, window_response
 
@@ -1118,6 +1119,22 @@ def _span_stats(settings, n, K, spans, fa, Sa, method, line_spacing_hz, line_ban
         cv = np.sqrt(2 / nu[fin])                       # sqrt(V) / mu
         lo_q[fin] *= np.maximum(1 + cv * _pearson3_z(g[fin], alpha / 2), 0.0)
         hi_q[fin] *= 1 + cv * _pearson3_z(g[fin], 1 - alpha / 2)
+        # bands of <= 5 bins: the exact fourth cumulant too, Johnson SU quantiles (verify.tails)
+        fmin, fmax = _line_band(line_band_hz, fa)
+
+        def lines_of(j0, j1):
+            lk = _line_kernel(settings, K, j0, j1, dfl, fmin, fmax)
+            u = lines.at(lk.f) if lines.dfl == dfl else _analytic_at(fa, Sa, lk.f) * dfl
+            un = np.concatenate([u, np.zeros(lk.Q.shape[1])])
+            up = np.stack([un[1 + j:1 + j + u.size] for j in range(lk.Q.shape[1] - 1)], axis=1)
+            return lk.f, u, u[:, None] * up * lk.Q[:, 1:]  # |A_{k,k+d}|^2 = u_k u_{k+d} |M|^2 / 4
+
+        p3 = lambda g, p: _pearson3_z(np.array([g]), p)[0]  # noqa: E731
+        for i, (zl, zh) in _tails.few_bin_z(settings, K, [sp for k, sp in enumerate(spans) if fin[k]], alpha,
+                                            lines_of, p3).items():
+            i = int(np.flatnonzero(fin)[i])
+            c = math.sqrt(2 / nu[i])
+            lo_q[i], hi_q[i] = bias[i] * max(1 + c * zl, 0.0), bias[i] * (1 + c * zh)
     else:
         lo_q[fin] *= st.chi2.ppf(alpha / 2, nu[fin]) / nu[fin]
         hi_q[fin] *= st.chi2.ppf(1 - alpha / 2, nu[fin]) / nu[fin]
