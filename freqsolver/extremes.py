@@ -248,9 +248,10 @@ def calibrated_law(f, psd, duration_s: float, fs: float, *, n_records: int = CAL
     two parameters are fitted by least squares to the 5-95 % quantiles of ``2 n_records`` maxima of seeded
     Gaussian records of ``min(duration_s, block_s)`` (:func:`gaussian_maxima`): the rate factor
     ``theta`` (which, fitted on blocks, scales with the run length) and a scale on ``sigma``. Measured on
-    the calibration channels (``tests/freqsolver/test_extremes.py``, ``docs/verify.md``): coverage
-    89-91 % and 98.8-99.3 % at 90 and 99 % where the published law gives 76-86 % and 93-98 %; with 300
-    records instead of 2000 the fit's own noise moves the coverage by 1-3 %. Cost: ``n_records`` records of
+    the calibration channels (``tests/freqsolver/test_extremes.py``, ``docs/verify.md``, 1000 Gaussian records
+    per channel): pooled coverage 90.0-90.6 % and 98.9-99.0 % at 90 and 99 % (per channel 98.5-99.3 % at
+    99 %) where the published law gives 84.0-85.6 % and 96.4-97.1 % (its two-mode channels 94.0-98.1 % at
+    99 %); with 300 records instead of 2000 the fit's own noise moved the coverage by up to 2 %. Cost: ``n_records`` records of
     ``block_s`` (2000 x 10 s at 2 kHz: 4e7 samples, ~2 s), which is why ``verify`` itself uses the published
     law. Deterministic for a given ``seed``.
 
