@@ -22,8 +22,10 @@ process with the analytic spectrum":
   at low levels, whose crossings are more regular than Poisson).
 - **Largest values** (Vanmarcke, :mod:`freqsolver.extremes`): the first-passage law with the
   clumping correction for the bandwidth ``q`` and the moments of the sampled record; the interval is
-  its central quantile range (Poisson up-crossings, Davenport, put a narrow-band car body's maximum
-  too high: 97.5-98.2 % coverage where 99 % was claimed).
+  its central quantile range. It holds for one mode (narrow or broad band); a spectrum with two modes,
+  the variance in a slow one and the crossings in a fast one, still under-covers: the car-body floor
+  at 250 km/h (q = 0.77) 98.2-98.5 % at 99 %, as under Poisson's law (docs/verify.md, "Measured
+  coverage"). :func:`freqsolver.extremes.calibrated_law` holds there but costs ~2 s per channel.
 
 - **Moving logs**: judged against the moving frame (:func:`analytic_for_log`); the deterministic
   sleeper-passing lines ``p f_s`` are fitted and subtracted from every channel first, so the

@@ -91,3 +91,12 @@ def test_calibrate_command_writes_figures_csv(tmp_path, capsys):
     rc = main(["calibrate", "--records", "2", "--durations", "10", "--levels", "0.9", "--no-progress",
                "--method", "gaussian", "--no-figures", "--out", str(tmp_path / "d")])
     assert rc == 0 and not (tmp_path / "d" / "figures.csv").exists()
+
+
+def test_calibrate_bad_fits_is_a_clear_error(capsys):
+    """A negative --fits is exit 2 with a message naming the option, the value and what is allowed."""
+    from verify.cli import main
+
+    assert main(["calibrate", "--fits", "-1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--fits" in err and "-1" in err and ">= 0" in err
