@@ -34,7 +34,8 @@ from scipy.optimize import brentq
 
 from .errors import ModelInputError
 
-__all__ = ["spectral_moments", "bandwidth", "vanmarcke_cdf", "MaxLaw", "max_law", "gaussian_maxima", "calibrated_law"]
+__all__ = ["spectral_moments", "bandwidth", "vanmarcke_cdf", "MaxLaw", "max_law", "gaussian_maxima", "calibrated_law",
+           "monte_carlo_rate"]
 
 #: Vanmarcke's exponent of the bandwidth in the clumping term (q_e = q^1.2)
 Q_EXPONENT = 1.2
@@ -235,8 +236,32 @@ CALIBRATION_BLOCK_S = 10.0
 FIT_LEVELS = np.array([0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 0.95])
 
 
+def monte_carlo_rate(f, psd, fs: float, loss: float = 0.005) -> float:
+    """The lowest rate ``fs / 2^k`` whose sampled record keeps ``m2`` within ``loss`` of the ``fs`` record's.
+
+    The largest sample of a record sampled at ``fs_mc`` falls short of the ``fs`` record's by about the
+    relative loss of ``sqrt(m2)`` (the peak's curvature between samples), so a Monte Carlo of the maximum
+    may run there (a car-body floor spectrum: ``fs / 8`` of 2 kHz).
+
+    Parameters
+    ----------
+    f, psd : ndarray, shape (nf,)
+        [Hz], [unit^2/Hz].
+    fs : float
+        Sample rate of the judged record [Hz].
+    loss : float
+        Largest relative loss of ``m2``.
+    """
+    m2 = spectral_moments(f, psd, 1 / fs)[2]
+    r = float(fs)
+    while r / 2 > 2 * float(np.max(np.asarray(f)[np.asarray(psd) > 0], initial=0.0)) \
+            and spectral_moments(f, psd, 2 / r)[2] >= (1 - loss) * m2:
+        r /= 2
+    return r
+
+
 def calibrated_law(f, psd, duration_s: float, fs: float, *, n_records: int = CALIBRATION_RECORDS,
-                   block_s: float = CALIBRATION_BLOCK_S, seed: int = 0) -> MaxLaw:
+                   block_s: float = CALIBRATION_BLOCK_S, seed: int = 0, fs_mc: float | None = None) -> MaxLaw:
     """Vanmarcke's law with its rate and scale fitted to exact Monte Carlo (spectra with several modes).
 
     Vanmarcke's clumping term sees one envelope. A spectrum with a slow mode carrying the variance and a
@@ -272,6 +297,8 @@ def calibrated_law(f, psd, duration_s: float, fs: float, *, n_records: int = CAL
         Longest Monte Carlo record [s].
     seed : int
         Seed of ``numpy.random.default_rng``.
+    fs_mc : float, optional
+        Sample rate of the Monte Carlo [Hz] (default ``fs``; :func:`monte_carlo_rate` finds a cheaper one).
 
     Returns
     -------
@@ -279,9 +306,10 @@ def calibrated_law(f, psd, duration_s: float, fs: float, *, n_records: int = CAL
     """
     from scipy.optimize import least_squares
 
-    base = max_law(f, psd, duration_s, dt=1 / fs)
+    fs_mc = float(fs) if fs_mc is None else float(fs_mc)
+    base = max_law(f, psd, duration_s, dt=1 / fs_mc)
     Tb = min(float(duration_s), float(block_s))
-    mx = gaussian_maxima(f, psd, Tb, fs, n_records, np.random.default_rng(seed)) / base.sigma
+    mx = gaussian_maxima(f, psd, Tb, fs_mc, n_records, np.random.default_rng(seed)) / base.sigma
     r_emp = np.quantile(mx, FIT_LEVELS)
     n_b = base.nu0 * Tb
 

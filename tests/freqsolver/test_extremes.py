@@ -145,3 +145,20 @@ def test_calibrated_law_covers_a_two_mode_spectrum():
     vlo, vhi = V.quantile([0.05, 0.95])
     assert np.sum((mx >= vlo) & (mx <= vhi)) < n * 0.9 - 3.9 * math.sqrt(2 * n * 0.09)
     assert 0.3 < law.theta < 0.8  # fewer independent excursions than zero crossings
+
+
+def test_monte_carlo_rate_keeps_m2_and_halves_until_it_would_not():
+    """The narrow osc3 spectrum (0.5-40 Hz) judged at 2048 Hz: the chosen rate keeps the sampled m2 within
+    0.5 % of the 2048 Hz record's and is the lowest power-of-two fraction that does (the next halving loses
+    more, or would put the spectrum's top above a quarter of the rate); a spectrum filling the band keeps fs."""
+    from freqsolver.extremes import monte_carlo_rate
+
+    f = np.linspace(0.0, 60.0, 6001)
+    S = _osc3(f)
+    fs = 2048.0
+    r = monte_carlo_rate(f, S, fs)
+    m2 = spectral_moments(f, S, 1 / fs)[2]
+    assert r < fs and spectral_moments(f, S, 1 / r)[2] >= 0.995 * m2
+    assert spectral_moments(f, S, 2 / r)[2] < 0.995 * m2 or r / 2 <= 2 * 40.0
+    flat = np.where(f <= 60.0, 1.0, 0.0)
+    assert monte_carlo_rate(f, flat, 128.0) == 128.0
