@@ -2,6 +2,7 @@
 
     python benchmarks/bench_sweep.py            # 3 repeats per setting
     python benchmarks/bench_sweep.py --quick    # 1 repeat, fewer samples
+    python benchmarks/bench_sweep.py --accuracy # band RMS error of the smoke sweep, old grid vs new nodes
 
 For 500 and 2000 log-spaced frequencies (0.5-100 Hz), a Latin-hypercube sweep of the
 eleven parameters of ``data/sweeps/track_and_suspension.toml`` (every sample changes the
@@ -42,6 +43,61 @@ def make_sweep(folder: Path, n_freq: int, n_samples: int):
     return load_sweep(f)
 
 
+def accuracy(step: int = 1) -> None:
+    """Band RMS of the smoke sweep's samples against the converged integral, former grid vs the new nodes.
+
+    Former: 300 log-spaced frequencies 0.5-100 Hz, trapezoid per band
+    (:func:`freqsolver.spectral.band_integral`). New: the sweep's own 300 Gauss-Legendre
+    nodes per band (:func:`freqsolver.sweep.evaluate_chunk`). Converged: 120 Gauss-Legendre
+    nodes per band (2400 frequencies). Prints per channel and band the worst relative error
+    over the samples, the largest change new vs former, and the CPU time per sample of each.
+
+    Parameters
+    ----------
+    step : int
+        Use every ``step``-th sample.
+    """
+    import numpy as np
+
+    from freqsolver.params import System
+    from freqsolver.solver import TrackCache, solve
+    from freqsolver.spectral import band_integral, band_quadrature
+    from freqsolver.sweep import _sample_system
+
+    sw = load_sweep("smoke.toml")
+    m = sw.model
+    bands = np.asarray(m["bands"])
+    base = System.from_toml(m["system_toml"], source="bench")
+    X = sw.X[::step]
+    f_old = np.geomspace(0.5, 100.0, 300)
+    f_ref, W_ref = band_quadrature(bands, [120] * len(bands))
+    t0 = time.process_time()
+    new = evaluate_chunk(m, sw.names, X)
+    t_new = (time.process_time() - t0) / len(X)
+    old = np.zeros_like(new)
+    ref = np.zeros_like(new)
+    t_old, cache = 0.0, TrackCache()  # the former path with the same track reuse as evaluate_chunk
+    for i, row in enumerate(X):
+        system, v = _sample_system(base, sw.names, row, m["speed_kmh"])
+        t0 = time.process_time()
+        p = np.stack([solve(system, speed_kmh=v, f=f_old, track_cache=cache).psd(c) for c in m["channels"]])
+        old[i] = np.sqrt(np.stack([band_integral(f_old, p, (b1, b2)) for _fc, b1, b2 in bands], axis=-1))
+        t_old += time.process_time() - t0
+        ref[i] = np.sqrt(np.stack([solve(system, speed_kmh=v, f=f_ref).psd(c) for c in m["channels"]]) @ W_ref.T)
+    t_old /= len(X)
+    e_old, e_new = np.abs(old / ref - 1).max(axis=0), np.abs(new / ref - 1).max(axis=0)
+    change = np.abs(new / old - 1).max(axis=0)
+    print(f"smoke sweep, {len(X)} samples, bands {' '.join(f'{fc:.3g}' for fc in bands[:, 0])} Hz")
+    for c, name in enumerate(m["channels"]):
+        print(f"{name}: worst |RMS / converged - 1| per band [%]")
+        print("  former grid (300 log, trapezoid): " + " ".join(f"{100 * x:.3f}" for x in e_old[c]))
+        print("  new nodes (300 Gauss-Legendre):   " + " ".join(f"{100 * x:.1e}" for x in e_new[c]))
+        print("  |new / former - 1| [%]:           " + " ".join(f"{100 * x:.3f}" for x in change[c]))
+    print(f"worst over all bands: former {100 * e_old.max():.2f} %, new {100 * e_new.max():.2e} %; "
+          f"solved frequencies former {f_old.size}, new {len(m['f'])}; CPU s per sample former {t_old:.4f}, "
+          f"new {t_new:.4f} (ratio new/former {t_new / t_old:.2f})")
+
+
 def main(argv=None) -> int:
     """Run the benchmark and print the table.
 
@@ -51,8 +107,12 @@ def main(argv=None) -> int:
     """
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one repeat, fewer samples")
+    ap.add_argument("--accuracy", action="store_true", help="band RMS accuracy of the smoke sweep, then exit")
     args = ap.parse_args(argv)
     tune_allocator()
+    if args.accuracy:
+        accuracy()
+        return 0
     repeats = 1 if args.quick else 3
     print(f"load average before: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}; cores: {os.cpu_count()}")
     rows = []

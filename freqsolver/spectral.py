@@ -13,7 +13,8 @@ import numpy as np
 
 from .errors import ModelInputError
 
-__all__ = ["band_integral", "third_octave", "nominal_frequency", "valley_frequencies"]
+__all__ = ["band_integral", "third_octave", "nominal_frequency", "valley_frequencies", "band_nodes_per_band",
+           "band_quadrature"]
 
 
 def band_integral(f: np.ndarray, y: np.ndarray, band: tuple[float, float] | None) -> np.ndarray:
@@ -158,3 +159,78 @@ def valley_frequencies(spacing: float, speed: float, motion: str, *, count: int 
     # the expressions as written above, in this order: the valleys stay bit-identical to the former copies
     freqs = (2 * k - 1) * v / (2 * length) if motion == "bounce" else k * v / length
     return freqs if count is not None else freqs[freqs <= f_max]
+
+
+_MIN_NODES = 4  # Gauss-Legendre nodes of every band: exact for a cubic, enough for the narrow low bands
+
+
+def band_nodes_per_band(bands: np.ndarray, n: int) -> np.ndarray:
+    """Split a budget of ``n`` quadrature nodes over bands: 4 each, the rest in proportion to width [Hz].
+
+    Why width in Hz: the geometric filter's peaks and valleys are evenly spaced in Hz
+    (``v / L``, :func:`valley_frequencies`), so a band holds oscillations in proportion to
+    its width in Hz, and Gauss-Legendre needs about two nodes per oscillation. The rest
+    is shared by largest remainder, so the counts add up to ``n`` exactly.
+
+    Parameters
+    ----------
+    bands : ndarray, shape (n_bands, 3)
+        ``fc, f1, f2`` [Hz] per band (:func:`third_octave`).
+    n : int
+        Total number of nodes, >= 4 per band.
+
+    Returns
+    -------
+    ndarray of int, shape (n_bands,)
+
+    Raises
+    ------
+    ModelInputError
+        For fewer than 4 nodes per band.
+    """
+    bands = np.asarray(bands, float).reshape(-1, 3)
+    nb = bands.shape[0]
+    if not (isinstance(n, (int, np.integer)) and n >= _MIN_NODES * nb):
+        raise ModelInputError("n", n, f"need at least {_MIN_NODES} nodes per band: >= {_MIN_NODES * nb} "
+                              f"for {nb} bands")
+    width = bands[:, 2] - bands[:, 1]
+    rest = int(n) - _MIN_NODES * nb
+    share = rest * width / width.sum()
+    counts = np.floor(share).astype(int)
+    counts[np.argsort(-(share - counts), kind="stable")[:rest - counts.sum()]] += 1
+    return _MIN_NODES + counts
+
+
+def band_quadrature(bands: np.ndarray, counts) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes per band and the weights that turn a PSD on them into band variances.
+
+    Each band ``[f1, f2]`` gets ``counts[b]`` Gauss-Legendre nodes, linear in f (the
+    geometric filter is periodic in f, see :func:`band_nodes_per_band`), so that
+    ``psd @ W.T`` is the integral of the PSD over every band. Adjacent bands share only
+    their edge, where no node lies, so the nodes are strictly increasing.
+
+    Parameters
+    ----------
+    bands : ndarray, shape (n_bands, 3)
+        ``fc, f1, f2`` [Hz] per band, increasing, not overlapping.
+    counts : array_like of int, shape (n_bands,)
+        Nodes per band, >= 1 (:func:`band_nodes_per_band`).
+
+    Returns
+    -------
+    f : ndarray, shape (nf,)
+        The nodes [Hz], ``nf = sum(counts)``, strictly increasing.
+    W : ndarray, shape (n_bands, nf)
+        Weights [Hz]: band variance = ``W @ psd`` for a PSD sampled at ``f``; zero outside
+        the band.
+    """
+    bands = np.asarray(bands, float).reshape(-1, 3)
+    counts = [int(c) for c in counts]
+    W = np.zeros((bands.shape[0], sum(counts)))
+    nodes, k = [], 0
+    for b, ((_fc, f1, f2), m) in enumerate(zip(bands, counts)):
+        x, w = np.polynomial.legendre.leggauss(m)
+        nodes.append(0.5 * (f1 + f2) + 0.5 * (f2 - f1) * x)
+        W[b, k:k + m] = 0.5 * (f2 - f1) * w
+        k += m
+    return np.concatenate(nodes), W

@@ -9,6 +9,12 @@ response. Each chunk's result is content-addressed (hash of the model settings, 
 samples and the package version) and written atomically to ``DIR/chunks/<hash>.npy``;
 ``--resume`` skips chunks already there.
 
+Frequencies: ``frequencies.n`` is the number of solved frequencies, placed as Gauss-Legendre nodes
+inside the third-octave bands (4 per band, the rest in proportion to the band's width in Hz:
+:func:`freqsolver.spectral.band_nodes_per_band`); ``fmin``/``fmax`` bound the bands. On the smoke
+sweep 300 such nodes give each band's RMS within 1e-5 of the converged integral, where a global
+log-spaced grid of 300 was up to 7.6 % off (car body, 80 Hz band: the geometric-filter valleys).
+
 Output: per-sample RMS per third-octave band per channel (``samples.parquet``, a row per
 sample, channel and band, carrying the parameter values under their keys), the same as
 arrays (``sweep.npz``: ``rms`` with dims (sample, channel, band), ``X`` (sample,
@@ -39,6 +45,7 @@ from . import __version__
 from .channels import parse as parse_channel
 from .channels import unit as channel_unit
 from .errors import ModelInputError
+from .spectral import band_nodes_per_band, band_quadrature
 from .spectral import third_octave  # re-exported: its home is freqsolver.spectral
 from .io import atomic_write_bytes, atomic_write_text
 from .params import SCHEMA, System, check_keys, load_system, read_spec_file
@@ -84,8 +91,9 @@ class Sweep:
     ----------
     name : str
     model : dict
-        What a chunk needs (JSON-serialisable): ``kind``, ``system_toml``, ``f`` grid,
-        ``coupling``, ``channels``, ``bands`` (rows ``fc, f1, f2`` [Hz]).
+        What a chunk needs (JSON-serialisable): ``kind``, ``system_toml``, ``f`` (the solved
+        frequencies [Hz]: Gauss-Legendre nodes per band), ``coupling``, ``channels``,
+        ``bands`` (rows ``fc, f1, f2`` [Hz]), ``nodes_per_band`` (ints summing to ``len(f)``).
     names : tuple of str
         Parameter keys (dotted system keys or ``speed_kmh``).
     X : ndarray, shape (n_samples, n_params)
@@ -218,17 +226,25 @@ def _solver_model(s: dict, names: list, X: np.ndarray) -> dict:
             raise ModelInputError("sweep.channels", c, "unknown channel; `freqsolver channels` lists them") from None
     fr = s.get("frequencies", {})
     check_keys("sweep.frequencies.", fr, _FREQ)
-    f = default_frequencies(_num("sweep.frequencies.fmin", fr.get("fmin", 0.5), pos=True),
-                            _num("sweep.frequencies.fmax", fr.get("fmax", 100.0), pos=True),
-                            _num("sweep.frequencies.n", fr.get("n", 500), integer=True, lo=2))
-    check_frequencies(f, system)
+    fmin = _num("sweep.frequencies.fmin", fr.get("fmin", 0.5), pos=True)
+    fmax = _num("sweep.frequencies.fmax", fr.get("fmax", 100.0), pos=True)
+    n_freq = _num("sweep.frequencies.n", fr.get("n", 500), integer=True, lo=2)
+    default_frequencies(fmin, fmax, n_freq)  # the same checks of the range as before
     br = s.get("band_range_hz", [1.0, 80.0])
     if not (isinstance(br, list) and len(br) == 2 and 0 < br[0] < br[1]):
         raise ModelInputError("sweep.band_range_hz", br, "must be [lo, hi] with 0 < lo < hi (Hz)")
     bands = third_octave(*br)
-    if bands.size == 0 or bands[0, 1] < f[0] or bands[-1, 2] > f[-1]:
-        raise ModelInputError("sweep.band_range_hz", br, f"the bands' edges must lie within the frequency grid "
-                              f"{f[0]:g}-{f[-1]:g} Hz, and at least one band centre in the range")
+    if bands.size == 0 or bands[0, 1] < fmin or bands[-1, 2] > fmax:
+        raise ModelInputError("sweep.band_range_hz", br, f"the bands' edges must lie within the frequency range "
+                              f"{fmin:g}-{fmax:g} Hz, and at least one band centre in the range")
+    # the n solved frequencies are Gauss-Legendre nodes per band, not one global grid: a log grid of 300
+    # missed the car body's geometric-filter valleys by up to 7.6 % of a band's RMS (smoke sweep, 80 Hz band)
+    if n_freq < 4 * bands.shape[0]:
+        raise ModelInputError("sweep.frequencies.n", n_freq, f"must be >= {4 * bands.shape[0]}: 4 quadrature "
+                              f"nodes per band for the {bands.shape[0]} bands of {br[0]:g}-{br[1]:g} Hz")
+    counts = band_nodes_per_band(bands, n_freq)
+    f, _ = band_quadrature(bands, counts)
+    check_frequencies(f, system)
     coupling = s.get("coupling", "coupled")
     if coupling not in ("coupled", "independent"):
         raise ModelInputError("sweep.coupling", coupling, "must be 'coupled' or 'independent'")
@@ -251,7 +267,8 @@ def _solver_model(s: dict, names: list, X: np.ndarray) -> dict:
             sys_i, v = _sample_system(system, names, row, _SPEED_KMH)
             check_moving_speed(sys_i.track, v / 3.6, field="parameters.speed_kmh")
     return {"kind": "freqsolver", "system_toml": system.to_toml(), "f": [float(x) for x in f], "coupling": coupling,
-            "frame": frame, "channels": list(chans), "bands": bands.tolist(), "speed_kmh": _SPEED_KMH}
+            "frame": frame, "channels": list(chans), "bands": bands.tolist(),
+            "nodes_per_band": [int(c) for c in counts], "speed_kmh": _SPEED_KMH}
 
 
 def _sample_system(base, names, row, speed_kmh: float) -> tuple:
@@ -314,13 +331,15 @@ def evaluate_chunk(model: dict, names: tuple, X: np.ndarray) -> np.ndarray:
         idx = [names.index(k) for k in ("x1", "x2", "x3")]
         return ishigami(X[:, idx])[:, None, None]
     from .allocator import tune_allocator
-    from .spectral import band_integral
     from .solver import TrackCache, solve
 
     tune_allocator()  # a worker process is not a CLI: tune it as the CLIs do (idempotent)
     base = System.from_toml(model["system_toml"], source="sweep")
     f = np.asarray(model["f"])
     bands = np.asarray(model["bands"])
+    f_nodes, W = band_quadrature(bands, model["nodes_per_band"])  # W: (n_bands, nf) [Hz]
+    if not np.array_equal(f_nodes, f):
+        raise ValueError("sweep model: the frequencies are not the bands' quadrature nodes")
     cache = TrackCache()
     out = np.zeros((X.shape[0], len(model["channels"]), bands.shape[0]))
     for i, row in enumerate(X):
@@ -329,8 +348,7 @@ def evaluate_chunk(model: dict, names: tuple, X: np.ndarray) -> np.ndarray:
                     frame=model.get("frame", "stationary"))
         # moving frame: the time-averaged random part; the deterministic sleeper-passing lines are not in the RMS
         psd = np.stack([res.psd(c) for c in model["channels"]])  # (n_channels, nf)
-        for b, (_fc, f1, f2) in enumerate(bands):
-            out[i, :, b] = np.sqrt(band_integral(f, psd, (f1, f2)))
+        out[i] = np.sqrt(psd @ W.T)  # Gauss-Legendre per band
     return out
 
 

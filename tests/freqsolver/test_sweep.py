@@ -7,6 +7,7 @@ import pytest
 
 from freqsolver import cli, load_system, solve
 from freqsolver.parquet import read_table
+from freqsolver.spectral import band_quadrature
 from freqsolver.sweep import ISHIGAMI_INDICES, evaluate_chunk, load_sweep, run_sweep, third_octave
 
 
@@ -105,8 +106,10 @@ def test_sweep_independent_of_workers_bit_for_bit_and_resume(tmp_path, local2):
 
 
 def test_band_rms_is_the_solver_and_bands_are_iec(tmp_path, local2):
-    """Each row is the solver's RMS over its band: the band variances add up to the variance over
-    the span of the bands (adjacent bands share edges), and sample 0 equals a direct solve."""
+    """Each row is the solver's RMS over its band, integrated on the band's Gauss-Legendre nodes:
+    sample 0 equals a direct solve at the sweep's frequencies to round-off, and the band variances
+    add up to the variance over the span of the bands (adjacent bands share edges) of a dense
+    trapezoidal integral (4000 log-spaced points: within 1e-3)."""
     from verify.bands import third_octave_bands  # an independent implementation (tests may import verify)
 
     ref = third_octave_bands(1.0, 80.0, rule="centres")
@@ -114,14 +117,18 @@ def test_band_rms_is_the_solver_and_bands_are_iec(tmp_path, local2):
     np.testing.assert_allclose(ours, [[b.fc, b.f1, b.f2] for b in ref], rtol=1e-12)
 
     sw = load_sweep(_write(tmp_path / "small.toml", SMALL))
+    assert len(sw.model["f"]) == 200 and sum(sw.model["nodes_per_band"]) == 200
+    f, W = band_quadrature(ours, sw.model["nodes_per_band"])
+    np.testing.assert_array_equal(f, sw.model["f"])
     rms = evaluate_chunk(sw.model, sw.names, sw.X[:2])
     x = sw.X[0]
     sys_ = load_system().with_overrides({"vehicle.primary.c": x[0], "vehicle.secondary.k": x[1]})
-    res = solve(sys_, speed_kmh=x[2], f=np.geomspace(0.5, 100.0, 200))
+    res = solve(sys_, speed_kmh=x[2], f=f)
+    dense = solve(sys_, speed_kmh=x[2], f=np.geomspace(0.5, 100.0, 4000))
     for c, name in enumerate(sw.model["channels"]):
-        total = res.variance(name, band=(ours[0, 1], ours[-1, 2]))
-        np.testing.assert_allclose(np.sum(rms[0, c] ** 2), total, rtol=1e-12)
-        np.testing.assert_allclose(rms[0, c, 5], res.rms(name, band=(ours[5, 1], ours[5, 2])), rtol=1e-12)
+        np.testing.assert_allclose(rms[0, c], np.sqrt(W @ res.psd(name)), rtol=1e-12)
+        total = dense.variance(name, band=(ours[0, 1], ours[-1, 2]))
+        np.testing.assert_allclose(np.sum(rms[0, c] ** 2), total, rtol=1e-3)
     # the table carries every sample's parameter values under their keys
     r = run_sweep(sw, tmp_path / "o", scheduler=local2, progress=False)
     t = read_table(tmp_path / "o" / "samples.parquet")
@@ -141,15 +148,15 @@ def test_moving_frame_sweep_is_the_moving_solver(tmp_path):
     rms = evaluate_chunk(sw.model, sw.names, sw.X[:1])
     x = sw.X[0]
     sys_ = load_system().with_overrides({"vehicle.primary.c": x[0], "vehicle.secondary.k": x[1]})
-    res = solve(sys_, speed_kmh=x[2], f=np.geomspace(0.5, 100.0, 120), frame="moving")
-    stat = solve(sys_, speed_kmh=x[2], f=np.geomspace(0.5, 100.0, 120))
     bands = np.asarray(sw.model["bands"])
+    f, W = band_quadrature(bands, sw.model["nodes_per_band"])
+    res = solve(sys_, speed_kmh=x[2], f=f, frame="moving")
+    stat = solve(sys_, speed_kmh=x[2], f=f)
     for c, name in enumerate(sw.model["channels"]):
-        for b in (0, 10, bands.shape[0] - 1):
-            np.testing.assert_allclose(rms[0, c, b], res.rms(name, band=(bands[b, 1], bands[b, 2])), rtol=1e-12)
+        np.testing.assert_allclose(rms[0, c], np.sqrt(W @ res.psd(name)), rtol=1e-12)
     # and it is not the stationary answer: the wheel-rail force departs at the high bands (sleeper passing)
     b = bands.shape[0] - 1
-    assert abs(rms[0, 0, b] / stat.rms("contact1.force", band=(bands[b, 1], bands[b, 2])) - 1) > 1e-3
+    assert abs(rms[0, 0, b] / np.sqrt(W[b] @ stat.psd("contact1.force")) - 1) > 1e-3
 
 
 def test_grid_and_lhs_designs(tmp_path):
@@ -171,6 +178,7 @@ def test_grid_and_lhs_designs(tmp_path):
     (('"carbody.bounce.acc"]', '"carbody.wobble.acc"]'), "sweep.channels"),
     (("bootstrap = 20", "bootstrap = 20\nbogus = 1"), "sweep.bogus"),
     (("n = 8", "n = 6"), "sweep.n"),
+    (("n = 200 }", "n = 79 }"), "sweep.frequencies.n"),  # < 4 quadrature nodes per band for the 20 bands
     (("bootstrap = 20", 'bootstrap = 20\nframe = "sideways"'), "sweep.frame"),
     (('channels = ["contact1.force",', 'frame = "moving"\nchannels = ["sleeper1.disp",'), "sweep.channels"),
     (('range = [20.0e3, 120.0e3]', 'range = [20.0e3, 120.0e3]\ndist = "cauchy"'), "parameters.vehicle.primary.c.dist"),
