@@ -35,7 +35,6 @@ a figure is drawn (:mod:`verify.plots`).
 
 from __future__ import annotations
 
-import json
 import math
 import time
 import tomllib
@@ -59,7 +58,7 @@ __all__ = [
     "KEY_CHANNELS", "FORMAT", "REPORT_NAME",
 ]
 
-from .summary import FORMAT  # noqa: E402 - the one home of the format string
+from .summary import ABSENT, FORMAT, ChannelResult, ModeResult, Summary, read_summary  # noqa: E402 - the one reader
 REPORT_NAME = "report.html"
 KEY_CHANNELS: tuple[str, ...] = (
     "carbody.bounce.acc", "carbody.pitch.acc", "bogie1.bounce.acc", "bogie1.pitch.acc",
@@ -83,8 +82,8 @@ _IMAGE_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg"
 
 # --------------------------------------------------------------------------- loading
 
-def load_summary(results_dir: str | Path) -> dict:
-    """Read and check ``DIR/summary.json``.
+def load_summary(results_dir: str | Path) -> Summary:
+    """Read and check ``DIR/summary.json`` (:func:`verify.summary.read_summary`).
 
     Parameters
     ----------
@@ -93,30 +92,38 @@ def load_summary(results_dir: str | Path) -> dict:
 
     Returns
     -------
-    dict
-        The parsed summary.
+    Summary
+        The typed summary.
 
     Raises
     ------
     FileNotFoundError
         When the folder has no ``summary.json``.
-    ValueError
-        When its ``format`` is not ``railvib-verify/1``.
+    verify.summary.SummaryError
+        (a ValueError) When it is not a ``railvib-verify/1`` summary; the message names the file and the key.
     """
     p = Path(results_dir) / "summary.json"
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no summary.json in the results folder (run `verify run` or `verify compare`)")
-    with open(p, encoding="utf-8") as fh:
-        summary = json.load(fh)
-    fmt = summary.get("format") if isinstance(summary, dict) else None
-    if fmt != FORMAT:
-        raise ValueError(f"{p}: format {fmt!r} is not {FORMAT!r}")
-    return summary
+    return read_summary(p)
 
 
-def _modes(summary: Mapping) -> list[str]:
-    modes = list(summary.get("modes") or {})
-    return sorted(modes, key=lambda m: (_MODE_ORDER.index(m) if m in _MODE_ORDER else len(_MODE_ORDER), m))
+def _typed(summary: Summary | Mapping) -> Summary:
+    """The summary as the typed record (a parsed ``summary.json`` dict is read with :meth:`Summary.from_dict`)."""
+    return summary if isinstance(summary, Summary) else Summary.from_dict(summary)
+
+
+def _opt(value, default=None):
+    """An optional key's value, ``default`` where the file has no such key (``None`` in the file stays ``None``)."""
+    return default if value is ABSENT else value
+
+
+def _mode_order(names: Iterable[str]) -> list[str]:
+    return sorted(names, key=lambda m: (_MODE_ORDER.index(m) if m in _MODE_ORDER else len(_MODE_ORDER), m))
+
+
+def _modes(s: Summary) -> list[str]:
+    return _mode_order(s.modes)
 
 
 def _order_key(ch: str) -> tuple[int, str]:
@@ -126,14 +133,19 @@ def _order_key(ch: str) -> tuple[int, str]:
         return len(vocab.ALL_CHANNELS), ch
 
 
-def _all_channels(summary: Mapping) -> list[str]:
+def _all_channels(s: Summary) -> list[str]:
     names: set[str] = set()
-    for m in _modes(summary):
-        names.update((summary["modes"][m].get("channels") or {}).keys())
+    for m in _modes(s):
+        names.update(s.modes[m].channels)
     return sorted(names, key=_order_key)
 
 
-def figure_channels(summary: Mapping) -> list[str]:
+def _channel(ms: ModeResult | None, ch: str) -> ChannelResult | None:
+    """A mode's record of one channel (None when the mode or the channel is absent)."""
+    return None if ms is None else ms.channels.get(ch)
+
+
+def figure_channels(summary: Summary | Mapping) -> list[str]:
     """The channels that get figures in the report (all channels get table rows).
 
     All channels when the summary has at most 12; otherwise the channels of
@@ -142,36 +154,36 @@ def figure_channels(summary: Mapping) -> list[str]:
 
     Parameters
     ----------
-    summary : mapping
-        Parsed ``summary.json``.
+    summary : Summary or mapping
+        The summary (a parsed ``summary.json`` is read as one).
 
     Returns
     -------
     list of str
     """
-    names = _all_channels(summary)
+    s = _typed(summary)
+    names = _all_channels(s)
     if len(names) <= _ALL_CHANNELS_FIGURES:
         return names
     chosen = [c for c in names if c in KEY_CHANNELS]
-    fixed = (summary.get("modes") or {}).get("fixed") or {}
-    failed = [c for c in names
-              if c not in chosen and not (fixed.get("channels") or {}).get(c, {}).get("passed", True)]
+    fixed = s.modes.get("fixed")
+    failed = [c for c in names if c not in chosen and not getattr(_channel(fixed, c), "passed", True)]
     return sorted(chosen + failed[:_MAX_EXTRA_FAILED], key=_order_key)
 
 
-def _geometry(summary: Mapping) -> tuple[float | None, float | None]:
+def _geometry(s: Summary) -> tuple[float | None, float | None]:
     """(lc, lt) [m] from the run's resolved system TOML, or None where absent."""
     try:
-        geo = tomllib.loads(summary.get("system_toml") or "")["vehicle"]["geometry"]
+        geo = tomllib.loads(s.system_toml or "")["vehicle"]["geometry"]
         return float(geo["lc"]), float(geo["lt"])
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
         return None, None
 
 
-def _rail_model(summary: Mapping) -> str | None:
+def _rail_model(s: Summary) -> str | None:
     """The rail model of the run in words, from its resolved system TOML (None where absent)."""
     try:
-        tr = tomllib.loads(summary.get("system_toml") or "")["track"]
+        tr = tomllib.loads(s.system_toml or "")["track"]
     except (tomllib.TOMLDecodeError, KeyError, TypeError):
         return None
     model = tr.get("rail_model", "exact")
@@ -263,29 +275,29 @@ class _FigurePool:
         return renderer.png(fig)
 
 
-def _render_psds(summary: Mapping, npz, names: Sequence[str], pool: _FigurePool | None = None) -> dict[str, bytes]:
+def _render_psds(s: Summary, npz, names: Sequence[str], pool: _FigurePool | None = None) -> dict[str, bytes]:
     from . import plots
     pool = pool or _FigurePool()
     out: dict[str, bytes] = {}
-    speed = summary.get("speed_kmh")
-    lc, lt = _geometry(summary)
+    speed = s.speed_kmh
+    lc, lt = _geometry(s)
     f_ana = _get(npz, "analytic_f")
     for ch in names:
         ana = _get(npz, f"analytic/{ch}")
-        for m in _modes(summary):
-            ms = summary["modes"][m]
-            if ch not in (ms.get("channels") or {}):
+        for m in _modes(s):
+            ms = s.modes[m]
+            if ch not in ms.channels:
                 continue
             arrays = [_get(npz, f"{m}/{ch}/{k}") for k in ("f", "psd", "ci_lo", "ci_hi")]
             if f_ana is None or ana is None or any(a is None for a in arrays):
                 continue
-            f_range = ms.get("f_range_hz") or None
+            f_range = list(ms.f_range_hz) or None
             valleys = valley_frequencies(ch, speed, lc, lt, f_max=(f_range[1] if f_range else 100.0))
             kind = ("psd",) + plots.axis_scales(ch)
             _fig, ax = pool.get(kind)
             ana_mv = _get(npz, f"analytic_moving/{ch}") if m == "moving" else None
             plots.psd_comparison(f_ana, ana, *arrays, channel=ch, mode=m, valleys=valleys, ax=ax,
-                                 f_range=f_range, confidence=ms.get("confidence"), psd_moving=ana_mv)
+                                 f_range=f_range, confidence=ms.confidence, psd_moving=ana_mv)
             out[f"{m}/{ch}"] = pool.png(kind)
     return out
 
@@ -315,16 +327,16 @@ def psd_images(results_dir: str | Path, channels: Iterable[str] | None = None) -
         return _render_psds(summary, npz, names)
 
 
-def _band_ratio_png(summary: Mapping, ch: str, pool: _FigurePool) -> bytes | None:
+def _band_ratio_png(s: Summary, ch: str, pool: _FigurePool) -> bytes | None:
     from . import plots
     fig = ax = None
-    for m in _modes(summary):
-        bands = ((summary["modes"][m].get("channels") or {}).get(ch) or {}).get("bands")
-        if not bands:
+    for m in _modes(s):
+        c = _channel(s.modes[m], ch)
+        if c is None or not c.bands:
             continue
         if fig is None:
             fig, ax = pool.get("ratio")
-        plots.band_ratio_plot(bands, channel=ch, mode=m, ax=ax, annotate=(m == "fixed"))
+        plots.band_ratio_plot([b.to_dict() for b in c.bands], channel=ch, mode=m, ax=ax, annotate=(m == "fixed"))
     return pool.png("ratio") if fig is not None else None
 
 
@@ -337,14 +349,14 @@ def _significant(d: Mapping) -> int:
     return sum(bool(b.get("significant")) for b in (d or {}).get("bands") or ())
 
 
-def mvf_channels(summary: Mapping, names: Sequence[str], n: int = 6) -> list[str]:
+def mvf_channels(summary: Summary | Mapping, names: Sequence[str], n: int = 6) -> list[str]:
     """Channels drawn in the moving-vs-fixed figure: the ``n`` largest significant departures,
     topped up with figure channels (in their order).
 
     Parameters
     ----------
-    summary : mapping
-        Parsed ``summary.json``.
+    summary : Summary or mapping
+        The summary (a parsed ``summary.json`` is read as one).
     names : sequence of str
         The report's figure channels (see :func:`figure_channels`).
     n : int
@@ -354,7 +366,7 @@ def mvf_channels(summary: Mapping, names: Sequence[str], n: int = 6) -> list[str
     -------
     list of str
     """
-    mvf = summary.get("moving_vs_fixed") or {}
+    mvf = _typed(summary).moving_vs_fixed or {}
     have = [c for c in mvf if (mvf[c] or {}).get("bands")]
     sig = sorted((c for c in have if _significant(mvf[c])), key=lambda c: (-_departure(mvf[c]), _order_key(c)))
     chosen = sig[:n]
@@ -362,10 +374,10 @@ def mvf_channels(summary: Mapping, names: Sequence[str], n: int = 6) -> list[str
     return chosen
 
 
-def _mvf_png(summary: Mapping, names: Sequence[str]) -> bytes | None:
+def _mvf_png(s: Summary, names: Sequence[str]) -> bytes | None:
     from . import plots
-    mvf = summary.get("moving_vs_fixed") or {}
-    data = {ch: mvf[ch]["bands"] for ch in mvf_channels(summary, names)}
+    mvf = s.moving_vs_fixed or {}
+    data = {ch: mvf[ch]["bands"] for ch in mvf_channels(s, names)}
     if not data:
         return None
     fig, ax = plots.new_figure(size=(9.6, 3.6))
@@ -373,15 +385,21 @@ def _mvf_png(summary: Mapping, names: Sequence[str]) -> bytes | None:
     return plots.figure_png(fig)
 
 
-def _stationary_error_png(summary: Mapping) -> bytes | None:
+def _moving_stationary_error(s: Summary) -> dict | None:
+    """The moving mode's ``stationary_error`` section (None without one)."""
+    mov = s.modes.get("moving")
+    return _opt(mov.stationary_error) if mov is not None else None
+
+
+def _stationary_error_png(s: Summary) -> bytes | None:
     from . import plots
-    err = ((summary.get("modes") or {}).get("moving") or {}).get("stationary_error")
+    err = _moving_stationary_error(s)
     if not err:
         return None
-    mvf = summary.get("moving_vs_fixed") or {}
+    mvf = s.moving_vs_fixed or {}
     measured = {ch: mvf[ch].get("max_departure_db") for ch in err["channels"] if ch in mvf and _significant(mvf[ch])}
     fig, ax = plots.new_figure(size=(9.6, 3.6))
-    plots.stationary_error_plot(err, measured=measured or None, speed_kmh=summary.get("speed_kmh"), ax=ax)
+    plots.stationary_error_plot(err, measured=measured or None, speed_kmh=s.speed_kmh, ax=ax)
     return plots.figure_png(fig)
 
 
@@ -407,36 +425,44 @@ def _short_channel(c: str) -> str:
     return c.replace(".acc", "").replace(".", " ")
 
 
-def _band_counts(c: Mapping) -> tuple[int | None, int | None]:
-    bands = c.get("bands")
-    if bands:
-        return sum(bool(b.get("passed")) for b in bands), len(bands)
-    n = c.get("n_bands")
-    rate = c.get("pass_rate")
+def _band_counts(c: ChannelResult) -> tuple[int | None, int | None]:
+    if c.bands:
+        return sum(bool(b.passed) for b in c.bands), len(c.bands)
+    n = c.n_bands
+    rate = c.pass_rate
     if _finite(n) and _finite(rate):
         return round(rate * n), int(n)
     return None, None
 
 
-def _bands_text(c: Mapping) -> str:
+def _bands_text(c: ChannelResult) -> str:
     k, n = _band_counts(c)
     return f"{k}/{n}" if n is not None else "—"
 
 
-def _mode_passed(summary: Mapping, mode: str) -> bool | None:
-    ms = (summary.get("modes") or {}).get(mode)
+def _mode_passed(s: Summary, mode: str) -> bool | None:
+    ms = s.modes.get(mode)
     if ms is None:
         return None
-    p = ms.get("passed")
-    ex = (summary.get("exit") or {}).get(f"{mode}_passed")
+    p = ms.passed
+    key = f"{mode}_passed"
+    ex = _opt(getattr(s.exit, key, ABSENT), s.exit.extra.get(key))
     if ex is not None:
         p = bool(p) and bool(ex) if p is not None else bool(ex)
     return None if p is None else bool(p)
 
 
-def _failed_channels(summary: Mapping, mode: str) -> list[str]:
-    chans = ((summary.get("modes") or {}).get(mode) or {}).get("channels") or {}
-    return sorted((c for c, v in chans.items() if not v.get("passed", True)), key=_order_key)
+def _failed_channels(s: Summary, mode: str) -> list[str]:
+    ms = s.modes.get(mode)
+    chans = ms.channels if ms is not None else {}
+    return sorted((c for c, v in chans.items() if not v.passed), key=_order_key)
+
+
+def _informational(s: Summary, mode: str) -> bool:
+    """A mode reported but not judged: the moving mode of a summary from before the moving-frame solver,
+    whose logs were compared with the stationary spectra (its banner says so)."""
+    ms = s.modes.get(mode)
+    return mode == "moving" and ms is not None and "moving frame" not in str(_opt(ms.analytic, ""))
 
 
 #: Per mode: the reference its verdict is made against, and where a failing channel lies outside.
@@ -445,34 +471,31 @@ _VERDICT_TEXT = {"fixed": ("the frequency solver", "the analytic interval"),
                             "supports)", "the moving-frame interval")}
 
 
-def _verdict_banner(summary: Mapping, mode: str) -> dict:
+def _verdict_banner(s: Summary, mode: str) -> dict:
     """The pass/fail banner of one mode's validation."""
     ref, where = _VERDICT_TEXT[mode]
-    if _mode_passed(summary, mode):
-        n = len(((summary.get("modes") or {}).get(mode) or {}).get("channels") or {})
-        return {"kind": "pass", "mode": mode, "n": n, "ref": ref}
-    bad = _failed_channels(summary, mode)
+    if _mode_passed(s, mode):
+        return {"kind": "pass", "mode": mode, "n": len(s.modes[mode].channels), "ref": ref}
+    bad = _failed_channels(s, mode)
     return {"kind": "fail", "mode": mode, "n_bad": len(bad), "where": where,
             "bad": [(_anchor(c), c) for c in bad[:20]], "more": max(len(bad) - 20, 0)}
 
 
-def _banners(summary: Mapping) -> list[dict]:
+def _banners(s: Summary) -> list[dict]:
     out = []
-    if _mode_passed(summary, "fixed") is None:
+    if _mode_passed(s, "fixed") is None:
         out.append({"kind": "none"})
     else:
-        out.append(_verdict_banner(summary, "fixed"))
-    mov = (summary.get("modes") or {}).get("moving")
-    if mov is not None and "moving frame" not in str(mov.get("analytic", "")):
-        # a summary from before the moving-frame solver: moving logs were compared with the stationary spectra
-        chans = mov.get("channels") or {}
-        out.append({"kind": "legacy_moving", "npass": sum(bool(v.get("passed")) for v in chans.values()),
-                    "n": len(chans)})
+        out.append(_verdict_banner(s, "fixed"))
+    mov = s.modes.get("moving")
+    if _informational(s, "moving"):
+        out.append({"kind": "legacy_moving", "npass": sum(bool(v.passed) for v in mov.channels.values()),
+                    "n": len(mov.channels)})
     elif mov is not None:
-        out.append(_verdict_banner(summary, "moving"))
-    for m in _modes(summary):
-        if summary["modes"][m].get("partial"):
-            out.append({"kind": "partial", "mode": m, "mcap": summary["modes"][m].get("mcap", "?")})
+        out.append(_verdict_banner(s, "moving"))
+    for m in _modes(s):
+        if s.modes[m].partial:
+            out.append({"kind": "partial", "mode": m, "mcap": _opt(s.modes[m].mcap, "?")})
     return out
 
 
@@ -484,65 +507,66 @@ _STAGE_NAMES = {"freqsolver": "frequency solve", "timesim_fixed": "time simulati
                 "rrd_background": "Rerun recording, in a worker beside the report (overlapped, not added)"}
 
 
-def _run(summary: Mapping, build_s: float | None) -> dict:
+def _run(s: Summary, build_s: float | None) -> dict:
     """The run's settings, timings, versions, a column per mode, and its resolved system TOML."""
-    modes = _modes(summary)
-    timings = summary.get("timings_s") or {}
-    speed = summary.get("speed_kmh")
+    modes = _modes(s)
+    timings = s.timings_s or {}
+    speed = s.speed_kmh
     rows = [
-        ("created", str(summary.get("created", "—"))),
+        ("created", str(_opt(s.created, "—"))),
         ("speed", f"{fmt_g(speed, 4)} km/h" + (f" ({fmt_g(speed / 3.6, 4)} m/s)" if _finite(speed) else "")),
-        ("seed", str(summary.get("seed", "—"))),
-        ("irregularity synthesis", str(summary.get("synthesis", "—"))),
+        ("seed", str(s.seed)),
+        ("irregularity synthesis", str(s.synthesis)),
     ]
-    laws = {m: ((summary["modes"][m] or {}).get("contact") or {}).get("law") for m in modes}
+    laws = {m: (s.modes[m].contact or {}).get("law") for m in modes}
     laws = {m: v for m, v in laws.items() if v}
     if laws:
-        P0 = next((((summary["modes"][m] or {}).get("contact") or {}).get("safety") or {}).get("P0") for m in laws)
+        P0 = next(((s.modes[m].contact or {}).get("safety") or {}).get("P0") for m in laws)
         text = ", ".join(f"{m}: {'Hertz with loss of contact' if v == 'hertz' else 'linear spring (the paper)'}"
                          for m, v in laws.items())
         rows.append(("wheel-rail contact", text + (f"; static wheel load P0 = {fmt_g(P0, 4)} N" if P0 else "")))
-    rail = _rail_model(summary)
+    rail = _rail_model(s)
     if rail:
         rows.append(("rail", rail))
-    lc, lt = _geometry(summary)
+    lc, lt = _geometry(s)
     if lc is not None:
         rows.append(("vehicle geometry", f"lc = {fmt_g(lc)} m (bogie pivots), lt = {fmt_g(lt)} m (wheelbase)"))
     # durations, Welch settings and the frequency/time speed ratio: one column per mode
     t_freq = timings.get("freqsolver")
 
-    def ms(m):
-        return summary["modes"][m]
+    def ms(m) -> ModeResult:
+        return s.modes[m]
 
     def ratio(m):
-        wall = timings.get(f"timesim_{m}", ms(m).get("wall_s"))
+        wall = timings.get(f"timesim_{m}", _opt(ms(m).wall_s))
         if _finite(wall) and _finite(t_freq) and t_freq > 0:
             return f"{fmt_g(wall / t_freq)}×"
         return "—"
 
     def welch(m, key):
-        return (ms(m).get("welch") or {}).get(key)
+        w = ms(m).welch
+        return getattr(w, key) if w else None
 
     def rng(m):
-        fr = ms(m).get("f_range_hz") or [None, None]
+        fr = ms(m).f_range_hz or [None, None]
         return f"{fmt_g(fr[0])}–{fmt_g(fr[-1])} Hz"
 
     specs = [
-        ("MCAP log", lambda m: {"text": str(ms(m).get("mcap", "—")), "partial": bool(ms(m).get("partial"))}),
-        ("analysed duration", lambda m: fmt_qty(ms(m).get("duration_s"), "s")),
-        ("simulated time", lambda m: fmt_qty(ms(m).get("simulated_s"), "s")),
-        ("sampling rate", lambda m: fmt_qty(ms(m).get("fs_hz"), "Hz", 4)),
-        ("simulation wall time", lambda m: fmt_qty(ms(m).get("wall_s"), "s")),
-        ("wall s per simulated s", lambda m: fmt_g(ms(m).get("seconds_per_simulated_second"))),
+        ("MCAP log", lambda m: {"text": str(_opt(ms(m).mcap, "—")), "partial": bool(ms(m).partial)}),
+        ("analysed duration", lambda m: fmt_qty(ms(m).duration_s, "s")),
+        ("simulated time", lambda m: fmt_qty(_opt(ms(m).simulated_s), "s")),
+        ("sampling rate", lambda m: fmt_qty(_opt(ms(m).fs_hz), "Hz", 4)),
+        ("simulation wall time", lambda m: fmt_qty(_opt(ms(m).wall_s), "s")),
+        ("wall s per simulated s", lambda m: fmt_g(_opt(ms(m).seconds_per_simulated_second))),
         ("time / frequency solver wall time", ratio),
         ("Welch window, segment, overlap",
          lambda m: f'{welch(m, "window") or "—"}, {welch(m, "nperseg") or "—"}, {welch(m, "noverlap") or "—"} samples'),
         # scipy's detrend=False read "False" in the table: say "none"
         ("detrend, transient discarded", lambda m: f'{welch(m, "detrend") or "none"}, {fmt_qty(welch(m, "discard_s"), "s")}'),
         ("segments, equivalent dof", lambda m: f'{fmt_g(welch(m, "n_segments"))}, {fmt_g(welch(m, "dof"), 4)}'),
-        ("confidence", lambda m: (fmt_f(100 * ms(m)["confidence"], 1) + " %") if _finite(ms(m).get("confidence")) else "—"),
-        ("bands, comparison range", lambda m: f'{ms(m).get("bands", "—")}, {rng(m)}'),
-        ("interval for synthesis", lambda m: str(ms(m).get("method", "—"))),
+        ("confidence", lambda m: (fmt_f(100 * ms(m).confidence, 1) + " %") if _finite(ms(m).confidence) else "—"),
+        ("bands, comparison range", lambda m: f'{_opt(ms(m).bands, "—")}, {rng(m)}'),
+        ("interval for synthesis", lambda m: str(ms(m).method)),
     ]
     t_rows = [(_STAGE_NAMES.get(k, k), f"{fmt_g(v)} s") for k, v in timings.items()]
     post = [k for k in ("read", "welch", "compare", "transfer", "comfort_safety", "write", "report", "rrd")
@@ -552,44 +576,43 @@ def _run(summary: Mapping, build_s: float | None) -> dict:
                        f"{fmt_g(sum(timings[k] for k in post))} s"))
     if build_s is not None:
         t_rows.append(("this report file (built by verify.report)", f"{fmt_g(build_s)} s"))
-    return {"rows": rows, "timings": t_rows, "versions": [(k, str(v)) for k, v in (summary.get("versions") or {}).items()],
+    return {"rows": rows, "timings": t_rows, "versions": [(k, str(v)) for k, v in (s.versions or {}).items()],
             "modes": modes, "mode_rows": [(label, [fn(m) for m in modes]) for label, fn in specs] if modes else [],
-            "toml": summary.get("system_toml") or ""}
+            "toml": s.system_toml or ""}
 
 
-def _failed_bands(bands: Sequence[Mapping]) -> tuple[list[dict], int]:
+def _failed_bands(bands) -> tuple[list[dict], int]:
     """The first failed bands of a channel (``fc``, ``ratio``, ``ci_lo``, ``ci_hi``) and how many more failed."""
-    bad = [b for b in bands or () if not b.get("passed", True)]
-    shown = [{k: b.get(k) for k in ("fc", "ratio", "ci_lo", "ci_hi")} for b in bad[:_MAX_LISTED_BANDS]]
+    bad = [b for b in bands or () if not b.passed]
+    shown = [{"fc": b.fc, "ratio": b.ratio, "ci_lo": b.ci_lo, "ci_hi": b.ci_hi} for b in bad[:_MAX_LISTED_BANDS]]
     return shown, max(len(bad) - _MAX_LISTED_BANDS, 0)
 
 
-def _verdict_table(summary: Mapping, mode: str, figs: set[str]) -> dict:
-    chans = summary["modes"][mode].get("channels") or {}
+def _verdict_table(s: Summary, mode: str, figs: set[str]) -> dict:
+    chans = s.modes[mode].channels
     rows = []
     for ch in sorted(chans, key=_order_key):
-        c = chans[ch] or {}
-        ok = c.get("passed")
-        failed, more = _failed_bands(c.get("bands") or ())
-        rows.append({"ch": ch, "anchor": _anchor(ch), "linked": ch in figs, "ok": None if ok is None else bool(ok),
-                     "rate": c.get("pass_rate"), "bands": _bands_text(c), "unit": _unit(ch),
-                     "rms_est": c.get("rms_est"), "rms_ana": c.get("rms_ana"), "ratio": c.get("rms_ratio"),
-                     "ci": c.get("rms_ratio_ci") or [None, None], "lsd": c.get("lsd_db"),
+        c = chans[ch]
+        failed, more = _failed_bands(c.bands)
+        rows.append({"ch": ch, "anchor": _anchor(ch), "linked": ch in figs, "ok": bool(c.passed),
+                     "rate": c.pass_rate, "bands": _bands_text(c), "unit": _unit(ch),
+                     "rms_est": c.rms_est, "rms_ana": c.rms_ana, "ratio": c.rms_ratio,
+                     "ci": c.rms_ratio_ci or [None, None], "lsd": c.lsd_db,
                      "failed_bands": failed, "more_bands": more})
-    nfail = len(_failed_channels(summary, mode))
-    return {"mode": mode, "passed": _mode_passed(summary, mode), "n": len(chans), "n_pass": len(chans) - nfail,
+    nfail = len(_failed_channels(s, mode))
+    return {"mode": mode, "passed": _mode_passed(s, mode), "n": len(chans), "n_pass": len(chans) - nfail,
             "note": _MODE_NOTE.get(mode, ""), "rows": rows}
 
 
-def _verdicts(summary: Mapping, figs: set[str]) -> dict:
-    modes = _modes(summary)
-    conf = summary["modes"][modes[0]].get("confidence") if modes else None
-    return {"modes": [_verdict_table(summary, m, figs) for m in modes],
+def _verdicts(s: Summary, figs: set[str]) -> dict:
+    modes = _modes(s)
+    conf = s.modes[modes[0]].confidence if modes else None
+    return {"modes": [_verdict_table(s, m, figs) for m in modes],
             "confidence": fmt_f(100 * conf, 0) + " %" if _finite(conf) else ""}
 
 
-def _mvf(summary: Mapping, mvf_png: bytes | None) -> dict | None:
-    mvf = summary.get("moving_vs_fixed") or {}
+def _mvf(s: Summary, mvf_png: bytes | None) -> dict | None:
+    mvf = s.moving_vs_fixed or {}
     if not mvf:
         return None
     ranked = sorted((c for c in mvf if _significant(mvf[c])), key=lambda c: (-_departure(mvf[c]), _order_key(c)))
@@ -627,8 +650,8 @@ def _mvf_band_table(mvf: Mapping, channels: Sequence[str]) -> dict | None:
     return {"channels": list(channels), "rows": [(fc, [cell(by[c].get(fc)) for c in channels]) for fc in fcs]}
 
 
-def _stationary_error(summary: Mapping, png: bytes | None) -> dict | None:
-    err = ((summary.get("modes") or {}).get("moving") or {}).get("stationary_error")
+def _stationary_error(s: Summary, png: bytes | None) -> dict | None:
+    err = _moving_stationary_error(s)
     if not err:
         return None
     rows = [(v, n, [(err["max_db"][c][i], err["at_hz"][c][i]) for c in err["channels"]])
@@ -648,9 +671,9 @@ def _power() -> dict | None:
             "seeds": ", ".join(f"{n} {m}" for m, n in t.get("seeds", {}).items()), "headline": headline_text(t)}
 
 
-def _audit(summary: Mapping) -> dict | None:
-    """"What each idealisation costs": the ``freqsolver audit`` table at the run's speed, or why it is absent."""
-    au = summary.get("audit")
+def _audit(au: Mapping | None) -> dict | None:
+    """"What each idealisation costs": the ``freqsolver audit`` table (the summary's ``audit`` section) at the
+    run's speed, or why it is absent."""
     if not au:
         return None
     if au.get("skipped"):
@@ -700,11 +723,12 @@ _FIGURE_NAMES = {
 }
 
 
-def _comfort(summary: Mapping) -> list[dict]:
-    """Comfort and safety: analytic, logged, interval and verdict per figure (verify.indices), per mode."""
+def _comfort(sections: Mapping[str, Mapping | None]) -> list[dict]:
+    """Comfort and safety: analytic, logged, interval and verdict per figure (verify.indices), per mode
+    (``sections``: mode -> its ``comfort_safety`` section)."""
     out = []
-    for mode in _modes(summary):
-        cs = summary["modes"][mode].get("comfort_safety")
+    for mode in _mode_order(sections):
+        cs = sections[mode]
         if not cs:
             continue
         rows = [{"quantity": r["quantity"], "name": _FIGURE_NAMES.get(r["quantity"]),
@@ -726,13 +750,13 @@ def _safety_png(wheel: Mapping, title: str) -> bytes:
     return plots.figure_png(fig)
 
 
-def _safety(summary: Mapping) -> dict | None:
+def _safety(s: Summary) -> dict | None:
     """Running safety per contact model: measured figures with intervals, each model's prediction and
     verdict (verify.contact), the curves on log axes, and a Hertz log's spectra against the equivalent
     linearisation."""
     modes = []
-    for mode in _modes(summary):
-        con = (summary["modes"][mode] or {}).get("contact")
+    for mode in _modes(s):
+        con = _opt(s.modes[mode].contact)
         if not con:
             continue
         saf = con.get("safety") or {}
@@ -740,8 +764,8 @@ def _safety(summary: Mapping) -> dict | None:
         eq = con.get("equivalent")
         spectra = None
         if eq:
-            chans = summary["modes"][mode]["channels"]
-            lin_ok = [n for n, c in chans.items() if c["passed"]]
+            chans = s.modes[mode].channels
+            lin_ok = [n for n, c in chans.items() if c.passed]
             eq_ok = [n for n, c in (eq.get("channels") or {}).items() if c["passed"]]
             spectra = {"n_lin": len(lin_ok), "n_all": len(chans), "n_eq": len(eq_ok), "closure": eq["closure"],
                        "k_ratio": list(eq["k_ratio"]), "iterations": eq["iterations"],
@@ -757,8 +781,7 @@ def _safety(summary: Mapping) -> dict | None:
                       "cards": cards})
     if not modes:
         return None
-    conf = next(float((summary["modes"][m] or {})["contact"]["safety"].get("confidence", 0.99))
-                for m in _modes(summary) if (summary["modes"][m] or {}).get("contact"))
+    conf = next(float(s.modes[m].contact["safety"].get("confidence", 0.99)) for m in _modes(s) if s.modes[m].contact)
     return {"modes": modes, "confidence": conf}
 
 
@@ -777,39 +800,38 @@ def _group(ch: str) -> str:
         return "other"
 
 
-def _channel_card(summary: Mapping, ch: str, psd: Mapping[str, bytes], ratio_png: bytes | None) -> dict:
-    modes = _modes(summary)
+def _channel_card(s: Summary, ch: str, psd: Mapping[str, bytes], ratio_png: bytes | None) -> dict:
+    modes = _modes(s)
     rows = []
     for m in modes:
-        c = (summary["modes"][m].get("channels") or {}).get(ch)
+        c = _channel(s.modes[m], ch)
         if c is not None:
-            rows.append({"mode": m, "ok": c.get("passed"), "bands": _bands_text(c), "ratio": c.get("rms_ratio"),
-                         "ci": c.get("rms_ratio_ci") or [None, None], "lsd": c.get("lsd_db")})
+            rows.append({"mode": m, "ok": c.passed, "bands": _bands_text(c), "ratio": c.rms_ratio,
+                         "ci": c.rms_ratio_ci or [None, None], "lsd": c.lsd_db})
     shown = [(m, psd[f"{m}/{ch}"]) for m in modes if f"{m}/{ch}" in psd]
-    failed = any(not ((summary["modes"][m].get("channels") or {}).get(ch) or {}).get("passed", True)
-                 for m in modes if m == "fixed")
+    failed = any(not getattr(_channel(s.modes[m], ch), "passed", True) for m in modes if m == "fixed")
     return {"ch": ch, "anchor": _anchor(ch), "unit": _psd_unit(ch), "failed": failed, "psd": shown,
             "ratio_png": ratio_png, "rows": rows,
-            "statement": ((summary.get("moving_vs_fixed") or {}).get(ch) or {}).get("statement"),
-            "missing": [m for m in modes if f"{m}/{ch}" not in psd and ch in (summary["modes"][m].get("channels") or {})],
+            "statement": ((s.moving_vs_fixed or {}).get(ch) or {}).get("statement"),
+            "missing": [m for m in modes if f"{m}/{ch}" not in psd and ch in s.modes[m].channels],
             # two columns: PSD fixed | PSD moving, then band ratio | the channel's numbers
             "pad": (len(shown) + bool(ratio_png) + 1) % 2 == 1}
 
 
-def _spectra_context(summary: Mapping, names: Sequence[str], psd: Mapping[str, bytes],
+def _spectra_context(s: Summary, names: Sequence[str], psd: Mapping[str, bytes],
                      ratios: Mapping[str, bytes | None]) -> dict | None:
     if not names:
         return None
-    lc, lt = _geometry(summary)
+    lc, lt = _geometry(s)
     groups: dict[str, list[dict]] = {}
     for ch in names:
-        groups.setdefault(_group(ch), []).append(_channel_card(summary, ch, psd, ratios.get(ch)))
-    return {"groups": list(groups.items()), "n_figs": len(names), "n_total": len(_all_channels(summary)),
-            "lc": lc, "lt": lt, "speed_kmh": summary.get("speed_kmh")}
+        groups.setdefault(_group(ch), []).append(_channel_card(s, ch, psd, ratios.get(ch)))
+    return {"groups": list(groups.items()), "n_figs": len(names), "n_total": len(_all_channels(s)),
+            "lc": lc, "lt": lt, "speed_kmh": s.speed_kmh}
 
 
-def _paper(summary: Mapping, results_dir: Path) -> dict | None:
-    paper = summary.get("paper")
+def _paper(s: Summary, results_dir: Path) -> dict | None:
+    paper = s.paper
     if not paper:
         return None
     claims = [{"id": c.get("id", ""), "claim": c.get("claim", ""), "metric": c.get("metric", ""),
@@ -833,39 +855,43 @@ def _paper(summary: Mapping, results_dir: Path) -> dict | None:
             "n_not_defined": n_nd}
 
 
-def _state(summary: Mapping) -> str:
-    """The header's verdict: every mode's, in words (the banners below say it per mode)."""
-    passed = {m: bool((summary["modes"].get(m) or {}).get("passed")) for m in _modes(summary)}
+def _state(s: Summary) -> str:
+    """The header's verdict: every judged mode's, in words, as the banners below say it per mode (an
+    informational mode, :func:`_informational`, neither fails nor passes here)."""
+    passed = {m: bool(s.modes[m].passed) for m in _modes(s) if not _informational(s, m)}
     failed = [m for m, ok in passed.items() if not ok]
     if failed:
         return f'{" and ".join(failed).upper()} {"MODE" if len(failed) == 1 else "MODES"} FAILED'
-    return "both modes passed" if len(passed) == 2 else f"{next(iter(passed))} mode passed" if passed else "no mode"
+    if passed:
+        return "both modes passed" if len(passed) == 2 else f"{next(iter(passed))} mode passed"
+    info = [m for m in _modes(s) if _informational(s, m)]
+    return f'{" and ".join(info)} mode informational' if info else "no mode"
 
 
-def _nav(summary: Mapping, names: Sequence[str]) -> list[tuple[str, str]]:
-    modes = summary.get("modes") or {}
+def _nav(s: Summary, names: Sequence[str]) -> list[tuple[str, str]]:
+    modes = s.modes
     wanted = [("run", "Run", True), ("verdicts", "Pass/fail", True),
-              ("moving-vs-fixed", "Moving vs fixed", summary.get("moving_vs_fixed")),
-              ("stationary-error", "Stationary assumption", (modes.get("moving") or {}).get("stationary_error")),
-              ("audit", "Idealisations", summary.get("audit")),
-              ("comfort", "Comfort and safety", any((modes[m] or {}).get("comfort_safety") for m in _modes(summary))),
-              ("running-safety", "Running safety", any((modes[m] or {}).get("contact") for m in _modes(summary))),
-              ("spectra", "Spectra", names), ("paper", "Paper claims", summary.get("paper"))]
+              ("moving-vs-fixed", "Moving vs fixed", s.moving_vs_fixed),
+              ("stationary-error", "Stationary assumption", _moving_stationary_error(s)),
+              ("audit", "Idealisations", s.audit),
+              ("comfort", "Comfort and safety", any(modes[m].comfort_safety for m in _modes(s))),
+              ("running-safety", "Running safety", any(modes[m].contact for m in _modes(s))),
+              ("spectra", "Spectra", names), ("paper", "Paper claims", s.paper)]
     return [(a, label) for a, label, on in wanted if on]
 
 
-def _context(summary: Mapping, results_dir: Path, names: Sequence[str], psd: Mapping[str, bytes],
+def _context(s: Summary, results_dir: Path, names: Sequence[str], psd: Mapping[str, bytes],
              ratios: Mapping[str, bytes | None], mvf_png: bytes | None, build_s: float,
              err_png: bytes | None = None) -> dict:
     """Everything report.html shows, as plain data."""
     return {
-        "title": f'railvib validation — {fmt_g(summary.get("speed_kmh"), 4)} km/h, seed {summary.get("seed", "?")}',
-        "state": _state(summary), "created": summary.get("created", "?"),
-        "nav": _nav(summary, names), "nav_channels": [(_anchor(c), c) for c in names[:16]],
-        "banners": _banners(summary), "run": _run(summary, build_s), "verdicts": _verdicts(summary, set(names)),
-        "mvf": _mvf(summary, mvf_png), "stationary_error": _stationary_error(summary, err_png),
-        "audit": _audit(summary), "comfort": _comfort(summary), "safety": _safety(summary),
-        "spectra": _spectra_context(summary, names, psd, ratios), "paper": _paper(summary, results_dir),
+        "title": f'railvib validation — {fmt_g(s.speed_kmh, 4)} km/h, seed {s.seed}',
+        "state": _state(s), "created": _opt(s.created, "?"),
+        "nav": _nav(s, names), "nav_channels": [(_anchor(c), c) for c in names[:16]],
+        "banners": _banners(s), "run": _run(s, build_s), "verdicts": _verdicts(s, set(names)),
+        "mvf": _mvf(s, mvf_png), "stationary_error": _stationary_error(s, err_png),
+        "audit": _audit(_opt(s.audit)), "comfort": _comfort({m: s.modes[m].comfort_safety for m in s.modes}),
+        "safety": _safety(s), "spectra": _spectra_context(s, names, psd, ratios), "paper": _paper(s, results_dir),
         "power": _power(), "format": FORMAT, "build_s": build_s, "source": results_dir.name or str(results_dir),
     }
 
@@ -875,14 +901,20 @@ def _section(name: str, data) -> str:
     return str(getattr(templates.environment().get_template("report_sections.html").module, name)(data)).strip()
 
 
-def _comfort_section(summary: Mapping) -> str:
-    """The comfort-and-safety section of :func:`_comfort`'s data, as HTML ("" when the summary has none)."""
-    return _section("comfort", _comfort(summary))
+def _comfort_section(summary: Summary | Mapping) -> str:
+    """The comfort-and-safety section of :func:`_comfort`'s data, as HTML ("" when the summary has none).
+
+    ``summary`` is a :class:`Summary` or any mapping with ``modes.<mode>.comfort_safety`` (a test's piece)."""
+    if isinstance(summary, Summary):
+        return _section("comfort", _comfort({m: summary.modes[m].comfort_safety for m in summary.modes}))
+    return _section("comfort", _comfort({m: (v or {}).get("comfort_safety") for m, v in (summary.get("modes") or {}).items()}))
 
 
-def _audit_section(summary: Mapping) -> str:
-    """The idealisations section of :func:`_audit`'s data, as HTML ("" when the summary has none)."""
-    return _section("audit", _audit(summary))
+def _audit_section(summary: Summary | Mapping) -> str:
+    """The idealisations section of :func:`_audit`'s data, as HTML ("" when the summary has none).
+
+    ``summary`` is a :class:`Summary` or any mapping with an ``audit`` key (a test's piece)."""
+    return _section("audit", _audit(_opt(summary.audit) if isinstance(summary, Summary) else summary.get("audit")))
 
 
 def _audit_twin_table(au: Mapping) -> str:

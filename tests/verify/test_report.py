@@ -93,7 +93,8 @@ def make_results(path: Path, system, res, channels, *, modes=("fixed", "moving")
             npass = sum(b["passed"] for b in bands)
             rms_ana = float(np.sqrt(np.trapezoid(ana, res.f)))
             ratio = float(np.exp(rng.normal(0, 0.01)))
-            chans[ch] = {"pass_rate": npass / len(bands), "n_bands": len(bands), "rms_est": rms_ana * ratio,
+            chans[ch] = {"pass_rate": npass / len(bands), "n_bands": len(bands), "n_failed": len(bands) - npass,
+                         "allowed_failures": 0, "rms_est": rms_ana * ratio,
                          "rms_ana": rms_ana, "rms_ratio": ratio, "rms_ratio_ci": [ratio * 0.96, ratio * 1.04],
                          "lsd_db": float(abs(rng.normal(0.4, 0.1))), "passed": npass == len(bands), "bands": bands}
         mode_out[m] = {
@@ -102,7 +103,7 @@ def make_results(path: Path, system, res, channels, *, modes=("fixed", "moving")
             "welch": {"window": "hann", "nperseg": nperseg, "noverlap": nperseg // 2, "detrend": False,
                       "discard_s": 0.0, "dof": dof, "n_segments": 57},
             "confidence": conf, "bands": "third_octave", "f_range_hz": [1.0, 80.0], "method": "random_phase",
-            "passed": all(c["passed"] for c in chans.values()), "channels": chans}
+            "channel_false_alarm": 1e-4, "passed": all(c["passed"] for c in chans.values()), "channels": chans}
     mvf = {}
     if "fixed" in modes and "moving" in modes:
         for ch in channels:
@@ -447,6 +448,39 @@ def test_moving_mode_judged_against_the_moving_frame(tmp_path, analytic):
     np.testing.assert_array_equal(ax.lines[2].get_ydata(), 0.5 * ax.lines[1].get_ydata())
     key = " ".join(t.get_text() for t in ax.texts)
     assert "moving frame" in key and "stationary" in key
+
+
+def test_header_verdict_agrees_with_the_banners(tmp_path, analytic):
+    """The header counts only judged modes: a summary from before the moving-frame solver (its moving mode
+    compared with the stationary spectra, no ``analytic`` key) has an informational moving banner, so its
+    failing moving channels do not make the header say "MOVING ... FAILED"; once the moving mode is judged
+    against the moving frame, they do."""
+    from verify.summary import Summary
+
+    system, res = analytic
+    chans = ["carbody.bounce.acc", FAIL_CHANNEL]  # contact1.force: a track channel, +2.5 dB in moving mode
+    summary = make_results(tmp_path, system, res, chans, fail=True, paper=False, seed=11)
+    # the fixture's made-up moving bands miss 1 (ratio x1.78, interval x[0.82, 1.22]): moving mode "failed"
+    assert not summary["modes"]["moving"]["passed"] and not summary["modes"]["fixed"]["passed"]
+    text = rep.build_report(tmp_path).read_text(encoding="utf-8")
+    header = re.search(r"<header>.*?</header>", text, re.S).group(0)
+    assert "FIXED MODE FAILED" in header and "MOVING" not in header
+    assert re.search(r'<div class="banner info">Moving mode: \d+ of 2 channels inside the intervals \(informational', text)
+
+    def state(**changes):
+        d = json.loads(json.dumps(summary))
+        for k, v in changes.items():
+            mode, key = k.split("__")
+            d["modes"][mode][key] = v
+        return rep._state(Summary.from_dict(d))
+
+    assert state(fixed__passed=True) == "fixed mode passed"
+    assert state() == "FIXED MODE FAILED"
+    assert state(moving__analytic="moving frame (freqsolver.moving)") == "FIXED AND MOVING MODES FAILED"
+    assert state(fixed__passed=True, moving__analytic="moving frame (freqsolver.moving)") == "MOVING MODE FAILED"
+    only = json.loads(json.dumps(summary))
+    del only["modes"]["fixed"]
+    assert rep._state(Summary.from_dict(only)) == "moving mode informational"
 
 
 def test_missing_or_foreign_folder(tmp_path):
