@@ -743,10 +743,13 @@ def _console_total(results: list[dict]) -> dict:
 
 def _lines_total(results: list[dict]) -> dict | None:
     """Sleeper-passing line amplitudes of the moving tasks inside their intervals (reported, not in the verdict)."""
-    recs = [r["lines"] for r in results if r["config"]["mode"] == "moving" and r.get("lines")]
+    from .summary import LinesSummary
+
+    recs = [LinesSummary.from_dict(r["lines"], f"task {r.get('key', '?')}: lines") for r in results
+            if r["config"]["mode"] == "moving" and r.get("lines")]
     if not recs:
         return None
-    k, n = sum(x["n_passed"] for x in recs), sum(x["n_checked"] for x in recs)
+    k, n = sum(x.n_passed for x in recs), sum(x.n_checked for x in recs)
     return {"k": k, "n": n, "rate": k / n if n else float("nan"), "ci": binomial_ci(k, n), "tasks": len(recs)}
 
 

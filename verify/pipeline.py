@@ -671,46 +671,52 @@ def _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings,
     return summary.to_dict()
 
 
-def summary_text(summary: dict, verbose: bool = True) -> str:
+def summary_text(summary: Summary | dict, verbose: bool = True) -> str:
     """The console summary: per mode the verdict with its counts, the channels that failed or are marginal
     (every channel with ``verbose``), the comfort-and-safety verdicts and the moving-vs-fixed departures.
 
     Parameters
     ----------
-    summary : dict
-        As written to ``summary.json``.
+    summary : Summary or dict
+        The summary; a dict as written to ``summary.json`` is read with :meth:`Summary.from_dict`.
     verbose : bool
         Every channel's row and the full moving-vs-fixed statements (the Rerun recording's text and
         ``verify run -v``); otherwise only the rows that need a look ("marginal": passed with failed bands
         the multiplicity rule allows, or an RMS ratio outside 0.9-1.1).
+
+    Returns
+    -------
+    str
+        The lines, joined by newlines (no trailing newline).
     """
+    s = summary if isinstance(summary, Summary) else Summary.from_dict(summary)
     lines = []
-    for mode, m in summary["modes"].items():
-        chans = m["channels"]
-        nb = sum(c["n_bands"] for c in chans.values())
-        nf = sum(c["n_failed"] for c in chans.values())
-        bad = [n for n, c in chans.items() if not c["passed"]]
-        verdict = "PASS" if m["passed"] else "FAIL"
+    for mode, m in s.modes.items():
+        chans = m.channels
+        nb = sum(c.n_bands for c in chans.values())
+        nf = sum(c.n_failed for c in chans.values())
+        bad = [n for n, c in chans.items() if not c.passed]
+        verdict = "PASS" if m.passed else "FAIL"
         lines.append(f"{mode} mode: {verdict}: {len(chans) - len(bad)} of {len(chans)} channels pass, {nb - nf} of {nb} "
-                     f"bands inside their {m['confidence']:.0%} intervals ({m['f_range_hz'][0]:g}-{m['f_range_hz'][1]:g} "
-                     f"Hz, {m['method']} synthesis)")
+                     f"bands inside their {m.confidence:.0%} intervals ({m.f_range_hz[0]:g}-{m.f_range_hz[1]:g} "
+                     f"Hz, {m.method} synthesis)")
 
-        def marginal(c):
-            return c["passed"] and (c["n_failed"] > 0 or not 0.9 <= c["rms_ratio"] <= 1.1)
+        def marginal(c: ChannelResult) -> bool:
+            return c.passed and (c.n_failed > 0 or not 0.9 <= c.rms_ratio <= 1.1)
 
-        show = list(chans) if verbose else [n for n, c in chans.items() if not c["passed"] or marginal(chans[n])]
+        show = list(chans) if verbose else [n for n, c in chans.items() if not c.passed or marginal(c)]
         if show:
             lines.append(f"  {'channel':24s} {'bands':>9s} {'RMS ratio':>10s}  verdict")
         for name in show:
             c = chans[name]
-            word = "FAIL" if not c["passed"] else ("marginal" if marginal(c) else "ok")
-            lines.append(f"  {name:24s} {c['n_bands'] - c['n_failed']:3d}/{c['n_bands']:<3d}   {c['rms_ratio']:9.3f}  {word}")
-    for mode, m in summary["modes"].items():
-        cs = m.get("comfort_safety")
+            word = "FAIL" if not c.passed else ("marginal" if marginal(c) else "ok")
+            lines.append(f"  {name:24s} {c.n_bands - c.n_failed:3d}/{c.n_bands:<3d}   {c.rms_ratio:9.3f}  {word}")
+    for mode, m in s.modes.items():
+        cs = m.comfort_safety  # verify.indices' own section: a JSON object
         if cs:
             lines.append(f"{mode} mode comfort and safety: {'PASS' if cs['passed'] else 'FAIL'} ({cs['n_failed']} of "
                          f"{cs['n_judged']} figures outside their {cs['confidence']:.0%} intervals)")
-    mvf = summary.get("moving_vs_fixed") or {}
+    mvf = s.moving_vs_fixed or {}  # verify.shared_input's own section: a JSON object
     names = [n for n in ("contact1.force", "wheelset1.bounce.acc", "rail1.acc", "carbody.bounce.acc", "bogie1.bounce.acc")
              if n in mvf]
     if names and verbose:
