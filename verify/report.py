@@ -76,6 +76,9 @@ _MODE_NOTE = {
               "as fixed mode; the sleeper-passing lines are fitted and subtracted first. It gates the exit code "
               "like fixed mode.",
 }
+_LEGACY_MOVING_NOTE = ("Vehicle moving over the discrete supports, compared with the stationary spectra (a summary "
+                       "written before the moving-frame solver existed): informational, it measures the stationary "
+                       "assumption's error and did not gate the exit code.")
 _IMAGE_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml",
                 ".gif": "image/gif", ".webp": "image/webp"}
 
@@ -600,8 +603,10 @@ def _verdict_table(s: Summary, mode: str, figs: set[str]) -> dict:
                      "ci": c.rms_ratio_ci or [None, None], "lsd": c.lsd_db,
                      "failed_bands": failed, "more_bands": more})
     nfail = len(_failed_channels(s, mode))
-    return {"mode": mode, "passed": _mode_passed(s, mode), "n": len(chans), "n_pass": len(chans) - nfail,
-            "note": _MODE_NOTE.get(mode, ""), "rows": rows}
+    info = _informational(s, mode)  # as its banner says: no mode verdict (n/a), a note that says why
+    return {"mode": mode, "passed": None if info else _mode_passed(s, mode), "n": len(chans),
+            "n_pass": len(chans) - nfail, "note": _LEGACY_MOVING_NOTE if info else _MODE_NOTE.get(mode, ""),
+            "rows": rows}
 
 
 def _verdicts(s: Summary, figs: set[str]) -> dict:

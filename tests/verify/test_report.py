@@ -466,6 +466,10 @@ def test_header_verdict_agrees_with_the_banners(tmp_path, analytic):
     header = re.search(r"<header>.*?</header>", text, re.S).group(0)
     assert "FIXED MODE FAILED" in header and "MOVING" not in header
     assert re.search(r'<div class="banner info">Moving mode: \d+ of 2 channels inside the intervals \(informational', text)
+    # the moving table agrees too: no mode verdict (n/a), and a note that says it is informational
+    assert re.search(r'<h3 id="verdicts-moving">moving mode <span class="badge na">n/a</span>', text)
+    assert re.search(r'<h3 id="verdicts-fixed">fixed mode <span class="badge fail">FAIL</span>', text)
+    assert "did not gate the exit code" in text and "It gates the exit code" not in text
 
     def state(**changes):
         d = json.loads(json.dumps(summary))
