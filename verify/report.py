@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -47,7 +47,9 @@ import numpy as np
 
 from freqsolver import channels as vocab
 from freqsolver import spectral
+from freqsolver.errors import ModelInputError
 from freqsolver.io import atomic_write_text
+from freqsolver.params import System
 
 from . import templates
 from .templates import finite as _finite
@@ -174,22 +176,27 @@ def figure_channels(summary: Summary | Mapping) -> list[str]:
     return sorted(chosen + failed[:_MAX_EXTRA_FAILED], key=_order_key)
 
 
-def _geometry(s: Summary) -> tuple[float | None, float | None]:
-    """(lc, lt) [m] from the run's resolved system TOML, or None where absent."""
+@functools.lru_cache(maxsize=4)
+def _system(text: str | None) -> System | None:
+    """The run's system from its resolved TOML (:meth:`System.from_toml`, the one parser), None where absent or invalid."""
     try:
-        geo = tomllib.loads(s.system_toml or "")["vehicle"]["geometry"]
-        return float(geo["lc"]), float(geo["lt"])
-    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
-        return None, None
+        return System.from_toml(text, "summary.json (system_toml)")
+    except ModelInputError:
+        return None
+
+
+def _geometry(s: Summary) -> tuple[float | None, float | None]:
+    """(lc, lt) [m] from the run's resolved system, or None where absent."""
+    system = _system(s.system_toml)
+    return (None, None) if system is None else (float(system.vehicle.lc), float(system.vehicle.lt))
 
 
 def _rail_model(s: Summary) -> str | None:
-    """The rail model of the run in words, from its resolved system TOML (None where absent)."""
-    try:
-        tr = tomllib.loads(s.system_toml or "")["track"]
-    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+    """The rail model of the run in words, from its resolved system (None where absent)."""
+    system = _system(s.system_toml)
+    if system is None:
         return None
-    model = tr.get("rail_model", "exact")
+    model = system.track.rail_model
     if model == "timoshenko":
         return ("Timoshenko beam (shear and rotary inertia; the twin's interdependent-interpolation elements, "
                 "the solvers' exact span)")
