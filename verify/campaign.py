@@ -43,7 +43,7 @@ from freqsolver.params import System, check_keys, data_path, load_system, read_s
 
 from . import templates
 from .verdict import CHANNEL_FALSE_ALARM, binomial_ci  # binomial_ci re-exported: its home is verify.verdict
-from .validity import ROW_KEYS, first_failures, validity_html, validity_map, validity_rows
+from .validity import ROW_KEYS, first_failures, validity_context, validity_map, validity_rows
 
 __all__ = ["Campaign", "load_campaign", "run_task", "run_campaign", "aggregate", "calibration", "binomial_ci",
            "TASK_FORMAT"]
@@ -795,7 +795,7 @@ def aggregate(out: str | Path, campaign: Campaign) -> dict:
                                                                for p, d in first_failures(vmap).items()},
                                "cells": [{"speed_kmh": v, "scale": a, **c} for (v, a), c in vmap["cells"].items()]}
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1, default=str))
-    atomic_write_text(out / "campaign.html", _html(summary, validity_html(vmap) if rows else ""))
+    atomic_write_text(out / "campaign.html", _html(summary, validity_context(vmap) if rows else None))
     return {"finished": len(results), "pass_rate": summary["pass_rate"]["mode"],
             "calibration": summary["calibration"], "departures": summary["departures"]}
 
@@ -911,11 +911,9 @@ _CALIBRATIONS = (("calibration", "Calibration of the fixed-mode verdict (correct
                                         "same claims)"))
 
 
-def _html(s: dict, validity: str = "") -> str:
+def _html(s: dict, validity: dict | None = None) -> str:
     """``campaign.html`` from the campaign summary (verify/templates/campaign.html); ``validity``: the validity
-    map's section, HTML from :func:`verify.validity.validity_html`."""
-    from markupsafe import Markup
-
+    map as data for ``validity.html``, from :func:`verify.validity.validity_context` (None: no map)."""
     dep = s.get("departures") or {}
     departures = None
     if dep.get("measured") or dep.get("predicted"):
@@ -934,5 +932,5 @@ def _html(s: dict, validity: str = "") -> str:
         analytic=sorted((s.get("analytic") or {}).items()),
         rates=[_rate_table(title, s["pass_rate"][k], pivot=k != "mode")
                for k, title in (("mode", "mode"), ("case", "case"), ("speed_kmh", "speed km/h"))],
-        lines=s.get("lines"), departures=departures, validity=Markup(validity), calibrations=calibrations,
+        lines=s.get("lines"), departures=departures, validity=validity, calibrations=calibrations,
         console=list((s.get("console") or {}).items()))

@@ -11,10 +11,9 @@ expected largest force. The first level at which each prediction fails, per spee
 
 from __future__ import annotations
 
-import html
 import math
 
-__all__ = ["validity_rows", "validity_map", "first_failures", "validity_html", "ROW_KEYS", "SPECTRA_GROUPS"]
+__all__ = ["validity_rows", "validity_map", "first_failures", "validity_html", "validity_context", "ROW_KEYS", "SPECTRA_GROUPS"]
 
 #: Columns of a map row (one per task).
 ROW_KEYS = ("case", "speed_kmh", "seed", "scale", "dq_q_rms", "linear_spectra", "equivalent_spectra", "k_ratio",
@@ -174,52 +173,62 @@ _LABELS = {"linear_spectra": "linear spectra pass (every channel)",
            "figures_equivalent_ok": "all safety figures: equivalent inside"}
 
 
+def validity_context(vmap: dict) -> dict | None:
+    """The map as plain data for the ``validity.html`` template (None for an empty map).
+
+    Parameters
+    ----------
+    vmap : dict
+        From :func:`validity_map`.
+
+    Returns
+    -------
+    dict or None
+        ``labels`` (column headers of the predictions), ``speeds`` (per speed ``{"v": "250", "rows": [...]}``, a
+        row ``{"level", "dq_q", "cells": [(css class, text)], "tail": [text]}``) and ``first_failures``
+        (``[(label, text)]``); every number already formatted.
+    """
+    if not vmap["cells"]:
+        return None
+
+    def frac(x):
+        if x is None:
+            return ("na", "-")
+        return ("ok" if x >= 0.999 else "bad" if x < 0.5 else "mixed", f"{x:.0%}")
+
+    def num(x, fmt):
+        return "-" if x is None else format(x, fmt)
+
+    speeds = []
+    for v in vmap["speeds"]:
+        rows = []
+        for a in vmap["scales"]:
+            c = vmap["cells"].get((v, a))
+            if not c:
+                continue
+            rows.append({"level": f"x{a:g}", "dq_q": num(c["dq_q_rms"], ".3f"),
+                         "cells": [frac(c[k]) for k in _LABELS],
+                         "tail": [num(c["separation_measured"], ".2e"), num(c["largest_ratio_to_linear"], ".2f"),
+                                  num(c["k_ratio"], ".4f"), num(c["equivalent_differs"], ".1f"), str(c["n"])]})
+        speeds.append({"v": f"{v:g}", "rows": rows})
+    ff = [(_LABELS[p], "; ".join(f"{v:g} km/h " + ("holds at every level" if x is None
+                                                   else f"x{x[0]:g} (dQ/Q RMS {x[1]:.2f})")
+                                 for v, x in by_speed.items()))
+          for p, by_speed in first_failures(vmap).items()]
+    return {"labels": list(_LABELS.values()), "speeds": speeds, "first_failures": ff}
+
+
 def validity_html(vmap: dict) -> str:
-    """The map as an HTML section (for ``campaign.html``).
+    """The map as an HTML section (``verify/templates/validity.html``, the one ``campaign.html`` includes).
 
     Parameters
     ----------
     vmap : dict
         From :func:`validity_map`.
     """
-    if not vmap["cells"]:
+    ctx = validity_context(vmap)
+    if ctx is None:
         return ""
+    from . import templates
 
-    def frac(x):
-        if x is None:
-            return '<td class="na">-</td>'
-        cls = "ok" if x >= 0.999 else "bad" if x < 0.5 else "mixed"
-        return f'<td class="{cls}">{x:.0%}</td>'
-
-    def num(x, fmt):
-        return "<td>-</td>" if x is None else f"<td>{format(x, fmt)}</td>"
-
-    parts = ['<section id="validity"><h2>Validity map of the contact models</h2>',
-             '<p class="note">Hertz twin, fixed mode. Each cell: fraction of seeds in which the prediction holds '
-             '(spectra: every channel passes its band test, then by channel group against the linear spectra; '
-             'separation and safety figures: the prediction lies inside the measured interval on every wheel). Rows: irregularity level (spectrum x scale) with the '
-             'measured dQ/Q RMS (worst wheel); the last columns are the measured time in separation and the '
-             'measured largest force over the linear model\'s expected largest force (Davenport).</p>']
-    for v in vmap["speeds"]:
-        head = "".join(f"<th>{html.escape(_LABELS[k])}</th>" for k in _LABELS)
-        body = []
-        for a in vmap["scales"]:
-            c = vmap["cells"].get((v, a))
-            if not c:
-                continue
-            body.append(f"<tr><td>x{a:g}</td>{num(c['dq_q_rms'], '.3f')}" + "".join(frac(c[k]) for k in _LABELS)
-                        + f"{num(c['separation_measured'], '.2e')}{num(c['largest_ratio_to_linear'], '.2f')}"
-                        f"{num(c['k_ratio'], '.4f')}{num(c['equivalent_differs'], '.1f')}<td>{c['n']}</td></tr>")
-        parts.append(f"<h3>{v:g} km/h</h3><table class='grid'><thead><tr><th>level</th><th>dQ/Q RMS</th>{head}"
-                     "<th>time in separation</th><th>largest F / linear expected</th><th>k<sub>eq</sub>/k<sub>h</sub>"
-                     "</th><th>verdicts k<sub>eq</sub> changes</th><th>seeds</th></tr></thead>"
-                     f"<tbody>{''.join(body)}</tbody></table>")
-    ff = first_failures(vmap)
-    lines = []
-    for p, by_speed in ff.items():
-        cells = "; ".join(f"{v:g} km/h " + ("holds at every level" if x is None else f"x{x[0]:g} (dQ/Q RMS {x[1]:.2f})")
-                          for v, x in by_speed.items())
-        lines.append(f"<li><b>{html.escape(_LABELS[p])}</b>: {cells}</li>")
-    parts.append("<h3>Where each prediction first fails</h3><p class='note'>The lowest level at which it holds in "
-                 "fewer than half the seeds, per speed.</p><ul>" + "".join(lines) + "</ul></section>")
-    return "".join(parts)
+    return templates.render("validity.html", validity=ctx)

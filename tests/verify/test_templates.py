@@ -166,3 +166,37 @@ def test_templates_found_in_an_installed_layout(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     where, found = out.stdout.split()
     assert where == str(tmp_path / "site" / "verify" / "templates" / "base.html") and found == "True"
+
+
+def test_validity_map_section_from_its_template():
+    """The contact models' validity map (verify.validity) renders through validity.html inside campaign.html:
+    per speed one table with a row per level, each fraction as its own percentage and colour class (the
+    map's thresholds: >= 99.9 % ok, < 50 % bad), and the first-failure list."""
+    from verify import validity
+
+    def row(v, a, seed, passed):
+        r = {k: None for k in validity.ROW_KEYS}
+        r.update(case="b", speed_kmh=v, seed=seed, scale=a, dq_q_rms=0.1 * a, k_ratio=0.98, equivalent_differs=0.0,
+                 separation_measured=1e-4 * a, largest_ratio_to_linear=1.5, n_separations=2)
+        for k in ("linear_spectra", "equivalent_spectra", "separation_linear_ok", "separation_equivalent_ok",
+                  "figures_linear_ok", "figures_equivalent_ok", *validity.SPECTRA_GROUPS):
+            r[k] = passed
+        return r
+
+    # at x4 one seed of two fails everything: 50 % "mixed"; at x16 both fail: 0 % "bad"
+    rows = [row(v, a, s, not (a == 16 or (a == 4 and s == 2))) for v in (100.0, 250.0) for a in (1.0, 4.0, 16.0)
+            for s in (1, 2)]
+    vmap = validity.validity_map(rows)
+    ctx = validity.validity_context(vmap)
+    assert [sp["v"] for sp in ctx["speeds"]] == ["100", "250"]
+    assert [r["level"] for r in ctx["speeds"][0]["rows"]] == ["x1", "x4", "x16"]
+    assert {c for c in ctx["speeds"][0]["rows"][0]["cells"]} == {("ok", "100%")}
+    assert ("mixed", "50%") in ctx["speeds"][0]["rows"][1]["cells"]
+    assert ("bad", "0%") in ctx["speeds"][0]["rows"][2]["cells"]
+    page = validity.validity_html(vmap)
+    p = _Refs()
+    p.feed(page)
+    assert p.tags.count("table") == 2 and p.tags.count("tr") == 2 * (1 + 3)
+    # the first level at which a prediction holds in fewer than half the seeds: x16 (x4 holds in exactly half)
+    assert "100 km/h x16 (dQ/Q RMS 1.60); 250 km/h x16 (dQ/Q RMS 1.60)" in page and "x4 (" not in page
+    assert validity.validity_context({"cells": {}, "speeds": [], "scales": []}) is None
