@@ -93,11 +93,13 @@ def paired_band_change(x_ref, x_ide, settings, bands, confidence: float = 0.99):
 
     The two records are cut into the same Welch segments (``settings``); per band ``b`` the change is
     ``d = 10 log10(sum_k I_k / sum_k R_k)`` with ``R_k``, ``I_k`` the segment band powers of the
-    reference and idealised records. Its interval is ``d +- t_{B-1} s_J`` with ``s_J`` the
+    reference and idealised records. Its interval is ``d +- t_nu s_J`` with ``s_J`` the
     delete-a-block jackknife standard error over ``B`` blocks of consecutive segments, each block as
-    long as the segments overlap (2 segments at 50 % overlap), so that blocks are nearly independent.
-    A change the input does not share (e.g. a different input) widens the interval; a ratio constant
-    over the band's bins gives a zero-width interval at the exact value.
+    long as the segments overlap (2 segments at 50 % overlap), so that blocks are nearly independent,
+    and ``nu`` the Satterthwaite degrees of freedom of ``s_J^2`` for block values of excess kurtosis
+    ``kappa`` (:func:`_jackknife_dof`): ``nu = 2 / (2 / (B - 1) + kappa / B)``, ``B - 1`` for Gaussian
+    blocks. A change the input does not share (e.g. a different input) widens the interval; a ratio
+    constant over the band's bins gives a zero-width interval at the exact value.
 
     Parameters
     ----------
@@ -136,7 +138,6 @@ def paired_band_change(x_ref, x_ide, settings, bands, confidence: float = 0.99):
     block = max(1, math.ceil(settings.nperseg / settings.step))
     groups = np.array_split(np.arange(K), K // block) if K // block >= 1 else [np.arange(K)]
     B = len(groups)
-    tq = stats.t.ppf(0.5 + confidence / 2, B - 1) if B >= 3 else np.nan
     nb = len(bands)
     db, lo, hi = np.full(nb, np.nan), np.full(nb, np.nan), np.full(nb, np.nan)
     spans = np.zeros((nb, 2))
@@ -155,8 +156,45 @@ def paired_band_change(x_ref, x_ide, settings, bands, confidence: float = 0.99):
         gb = np.array([rb[g].sum() for g in groups])
         loo = 10 * np.log10((gb.sum() - gb) / (ga.sum() - ga))  # delete-a-block estimates
         se = math.sqrt((B - 1) / B * float(np.sum((loo - loo.mean()) ** 2)))
+        tq = stats.t.ppf(0.5 + confidence / 2, _jackknife_dof(rb / rb.sum() - ra / ra.sum(), B, block))
         lo[i], hi[i] = d - tq * se, d + tq * se
     return db, lo, hi, B, spans
+
+
+def _jackknife_dof(u, n_blocks: int, block: int) -> float:
+    """Satterthwaite degrees of freedom of the delete-a-block jackknife variance.
+
+    A band's segment powers are quadratic forms of the input, so its block values have a positive
+    excess kurtosis ``kappa`` and ``s_J^2`` scatters more than ``chi^2_{B-1} / (B - 1)``: for
+    independent blocks ``Var(s^2) / sigma^4 = 2 / (B - 1) + kappa / B`` (sample variance of ``B`` values),
+    hence ``nu = 2 / (2 / (B - 1) + kappa / B)``. Measured on paired synthetic records (docs/audit.md):
+    ``t_{B-1}`` covers 98.6 % at a nominal 99 % with 8 blocks (segment kurtosis ~1); ``t_nu`` 98.85 %.
+
+    Parameters
+    ----------
+    u : ndarray, shape (K,)
+        The change's linearisation per segment, ``I_k / sum I - R_k / sum R`` (its kurtosis is that of
+        the segments' contributions; any common factor cancels).
+    n_blocks : int
+        ``B`` (>= 2).
+    block : int
+        Segments per block: ``kappa = kappa_segment / block`` (a sum of nearly independent segments).
+
+    Returns
+    -------
+    float
+        ``nu`` in ``[2 / (2 / (B - 1) + kappa / B), B - 1]``; ``B - 1`` where the segments do not vary
+        (the kurtosis is then undefined and the interval has zero width anyway).
+    """
+    n = u.size
+    c = u - u.mean()
+    m2 = float(np.mean(c**2))
+    if n < 4 or not m2 > 0:
+        return float(n_blocks - 1)
+    g2 = float(np.mean(c**4)) / m2**2 - 3.0
+    k_seg = ((n + 1) * g2 + 6) * (n - 1) / ((n - 2) * (n - 3))  # the sample excess kurtosis G2 (less biased)
+    kappa = max(0.0, k_seg) / block  # clipped at 0: a platykurtic estimate from K values is noise here
+    return 2.0 / (2.0 / (n_blocks - 1) + kappa / n_blocks)
 
 
 @dataclass(frozen=True)

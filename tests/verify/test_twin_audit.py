@@ -58,11 +58,12 @@ def test_identical_records_and_a_pure_gain_are_exact():
 
 @pytest.mark.parametrize("confidence", [0.90, 0.99])
 def test_the_jackknife_interval_covers_the_exact_change_at_its_level(confidence):
-    # 17 segments -> 8 blocks of 2 (the segments overlap by half): the t(7) jackknife interval. The
-    # acceptance limits are the binomial's central 99.9 % for 3 bands x 150 seeds treated as independent
-    # draws (the bands are nearly so: their bins do not overlap).
+    # 17 segments -> 8 blocks of 2 (the segments overlap by half): the t_nu jackknife interval. The
+    # acceptance limits are the binomial's central 99.9 % for 3 bands x 600 seeds treated as independent
+    # draws (the bands are nearly so: their bins do not overlap): 90 % +- 2.3 %, 99 % +- 0.8 %. Measured
+    # with 4000 seeds (docs/audit.md): 90.35 % and 98.85 %; the old t_{B-1} rule 89.71 % and 98.65 %.
     hits, n = 0, 0
-    for seed in range(150):
+    for seed in range(600):
         x, y = _pair(seed, 17)
         _, lo, hi, B, _ = paired_band_change(x, y, SETTINGS, BANDS, confidence)
         assert B == 8
@@ -70,6 +71,18 @@ def test_the_jackknife_interval_covers_the_exact_change_at_its_level(confidence)
         n += len(BANDS)
     k_lo, k_hi = stats.binom.ppf([0.0005, 0.9995], n, confidence)
     assert k_lo <= hits <= k_hi, (hits / n, k_lo / n, k_hi / n)
+
+
+def test_the_degrees_of_freedom_are_satterthwaites_for_the_block_kurtosis():
+    from verify.twin_audit import _jackknife_dof
+
+    # a three-point distribution {-1, 0 (6 times), +1}: excess kurtosis 1/(2/8) - 3 = 1 exactly; the G2
+    # small-sample factor is 1 + O(1/n) at n = 8000. Blocks of 2 -> kappa = 1/2; B = 8:
+    # nu = 2 / (2/7 + 0.5/8) = 5.74
+    u = np.tile([1.0, -1.0, 0, 0, 0, 0, 0, 0], 1000)
+    np.testing.assert_allclose(_jackknife_dof(u, 8, 2), 2 / (2 / 7 + 0.5 / 8), rtol=1e-3)
+    assert _jackknife_dof(np.tile([1.0, -1.0], 50), 8, 2) == 7.0  # platykurtic (-2): clipped, B - 1
+    assert _jackknife_dof(np.zeros(17), 8, 2) == 7.0  # identical records: no spread, B - 1
 
 
 def test_long_records_are_unbiased_and_their_interval_matches_the_spread():
