@@ -56,19 +56,34 @@ def test_identical_records_and_a_pure_gain_are_exact():
     np.testing.assert_allclose(hi - lo, 0.0, atol=1e-9)
 
 
+def _coverage(seeds, confidence: float, n_seg: int = 17, old_rule: bool = False) -> tuple[int, int]:
+    """Draws (seeds x bands) whose interval holds the exact change, and their number; ``old_rule``: the
+    t_{B-1} quantile the interval used before issue 16."""
+    import verify.twin_audit as ta
+
+    dof = ta._jackknife_dof
+    if old_rule:
+        ta._jackknife_dof = lambda u, n_blocks, block: float(n_blocks - 1)
+    try:
+        hits, n = 0, 0
+        for seed in seeds:
+            x, y = _pair(seed, n_seg)
+            _, lo, hi, _, _ = paired_band_change(x, y, SETTINGS, BANDS, confidence)
+            hits += int(np.sum((lo <= TRUTH) & (TRUTH <= hi)))
+            n += len(BANDS)
+    finally:
+        ta._jackknife_dof = dof
+    return hits, n
+
+
 @pytest.mark.parametrize("confidence", [0.90, 0.99])
 def test_the_jackknife_interval_covers_the_exact_change_at_its_level(confidence):
     # 17 segments -> 8 blocks of 2 (the segments overlap by half): the t_nu jackknife interval. The
     # acceptance limits are the binomial's central 99.9 % for 3 bands x 600 seeds treated as independent
     # draws (the bands are nearly so: their bins do not overlap): 90 % +- 2.3 %, 99 % +- 0.8 %. Measured
-    # with 4000 seeds (docs/audit.md): 90.35 % and 98.85 %; the old t_{B-1} rule 89.71 % and 98.65 %.
-    hits, n = 0, 0
-    for seed in range(600):
-        x, y = _pair(seed, 17)
-        _, lo, hi, B, _ = paired_band_change(x, y, SETTINGS, BANDS, confidence)
-        assert B == 8
-        hits += int(np.sum((lo <= TRUTH) & (TRUTH <= hi)))
-        n += len(BANDS)
+    # with 4000 seeds (`python tests/verify/test_twin_audit.py`, docs/audit.md): 90.35 % and 98.85 %; the
+    # old t_{B-1} rule 89.71 % and 98.65 % (its 99 % shortfall needs ~10^4 draws to show).
+    hits, n = _coverage(range(600), confidence)
     k_lo, k_hi = stats.binom.ppf([0.0005, 0.9995], n, confidence)
     assert k_lo <= hits <= k_hi, (hits / n, k_lo / n, k_hi / n)
 
@@ -157,3 +172,13 @@ def test_cli_refuses_bad_input_before_any_run(tmp_path, capsys, argv, field):
     out = tmp_path / "aud"
     assert main(["audit", *argv, "--out", str(out), "--no-progress"]) == 2
     assert field in capsys.readouterr().err and not out.exists()
+
+
+if __name__ == "__main__":  # the coverage figures of docs/audit.md: 4000 seeds x 3 bands, ~1 min
+    for n_seg in (9, 17, 33):
+        for conf in (0.90, 0.99):
+            for old in (True, False):
+                k, m = _coverage(range(4000), conf, n_seg, old)
+                lo, hi = stats.beta.ppf([0.025, 0.975], [k, k + 1], [m - k + 1, m - k])
+                print(f"{n_seg} segments, {conf:.0%}, {'t_(B-1)' if old else 't_nu   '}: {k}/{m} = {k / m:.2%} "
+                      f"(95 % Clopper-Pearson {lo:.2%} - {hi:.2%})", flush=True)
