@@ -28,8 +28,9 @@ and judged against the interval ``verify`` gives it from the analytic spectrum:
   :data:`LINE_HZ`) added to the record, fitted by :func:`verify.moving_frame.fit_lines` (Hann-weighted least
   squares) and judged by :func:`verify.moving_frame.line_interval` against the analytic background.
 - ``line_amp_inputs``: the same line fitted jointly with the logged input (the identity channel of the same
-  synthesis) by :func:`verify.moving_frame.fit_line_with_inputs`, judged against its ``S_eff`` (the oscillator
-  channels only: the identity channel *is* the input).
+  synthesis) by :func:`verify.moving_frame.fit_line_with_inputs`, judged against its ``S_eff`` and ``dof``
+  (the probe lines' estimate of the error at the line; the oscillator channels only: the identity channel
+  *is* the input).
 
 Band RMS is the band power's figure under a square root at both ends of the same interval: its coverage is the
 band power's (:func:`verify.calibrate.coverage`), row for row.
@@ -226,7 +227,7 @@ def figure_coverage(method: str, duration_s: float, n_records: int, *, seed: int
                     continue
                 for i, c in enumerate(confidences):
                     if fig == "line_amp_inputs":  # the interval rests on each fit's own S_eff
-                        lim = np.array([line_interval(ana.amp, se, n_rec / fs, c, ana.enbw) for se in v[:, 1]])
+                        lim = np.array([line_interval(ana.amp, se, n_rec / fs, c, ana.enbw, nu) for se, nu in v[:, 1:]])
                         ok = (v[:, 0] >= lim[:, 0]) & (v[:, 0] <= lim[:, 1])
                     else:
                         lo, hi = _limits(fig, ana, i)
@@ -271,7 +272,7 @@ def _values(x, u, ana, fs, t, phase, figures, n_fits) -> dict:
         out["line_amp"] = np.array([abs(fit_lines(r, fs, np.array([LINE_HZ]), LINE_WINDOW)[0][0]) for r in xl])
         if u is not None and "line_amp_inputs" in figures:
             fits = [fit_line_with_inputs(r, fs, LINE_HZ, [ui], window=LINE_WINDOW) for r, ui in zip(xl, u)]
-            out["line_amp_inputs"] = np.array([[abs(fi.amplitude), fi.S_eff] for fi in fits])
+            out["line_amp_inputs"] = np.array([[abs(fi.amplitude), fi.S_eff, fi.dof] for fi in fits])
         else:
             out["line_amp_inputs"] = None
     return {k: v for k, v in out.items() if k in figures}

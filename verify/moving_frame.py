@@ -24,7 +24,7 @@ The band comparison is made on the random part, with the same statistics as
   comes from :func:`fit_line_with_inputs` instead: the line fitted jointly with
   the inputs near its frequency, so the random background they explain (all of
   it but a part in 10^4-10^5 on the baseline) is not noise, and ``S`` is the
-  measured residual. The per-channel fit is kept beside it (``*_single``).
+  fit's own error at the line, estimated from probe lines beside it (with its degrees of freedom). The per-channel fit is kept beside it (``*_single``).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from freqsolver.params import System
 #: Weights of the line fit (see :func:`fit_lines`).
 LINE_WINDOW = "hann"
 
-__all__ = ["window_enbw", "LINE_WINDOW", "LINE_INPUT_HALF_BAND", "LineFit", "fit_line_with_inputs", "line_pvalue", "MovingAnalytic", "moving_analytic", "fit_lines", "line_interval", "stationary_error", "ERROR_SPEEDS_KMH",
+__all__ = ["window_enbw", "LINE_WINDOW", "LINE_INPUT_HALF_BAND", "LineFit", "fit_line_with_inputs", "probe_count", "PROBE_SPACING", "line_pvalue", "MovingAnalytic", "moving_analytic", "fit_lines", "line_interval", "stationary_error", "ERROR_SPEEDS_KMH",
            "ERROR_CHANNELS"]
 
 
@@ -93,6 +93,10 @@ def fit_lines(x: np.ndarray, fs: float, freqs: np.ndarray, window: str = "hann")
 
 #: Half width of the band around a line in which the channel is regressed on the logged inputs [Hz].
 LINE_INPUT_HALF_BAND = 2.0
+#: Spacing of :func:`fit_line_with_inputs`' probe lines [1/T]: the Hann kernel is 0.18 of its peak at 1.5 / T
+#: (the fit separates them from the line; Satterthwaite's dof carry the overlap), and closer probes see the
+#: misfit's PSD nearer its value at the line (it falls away from the band centre)
+PROBE_SPACING = 1.5
 
 
 @dataclass(frozen=True)
@@ -108,11 +112,13 @@ class LineFit:
     S_background : float
         The same with the line removed but no input regression [unit^2/Hz].
     S_eff : float
-        The background PSD that gives the estimate's variance through :func:`line_interval`:
-        ``S_residual`` times the loss of dof to the regressors and the variance inflation of the line's
-        coefficients by their overlap with the inputs [unit^2/Hz].
+        The background PSD that gives the estimate's variance through :func:`line_interval`
+        (``E|A_est - A|^2 = 2 S_eff ENBW / T``), estimated from the probe lines [unit^2/Hz].
     n_regressors : int
-        Columns of the fit (2 for the line, 4 per input).
+        Columns of the fit (2 for the line, 4 per input, 2 per probe line).
+    dof : float
+        Degrees of freedom of the ``S_eff`` estimate (Satterthwaite; ~4 per probe pair): pass it to
+        :func:`line_interval`.
     """
 
     amplitude: complex
@@ -120,6 +126,7 @@ class LineFit:
     S_background: float
     S_eff: float
     n_regressors: int
+    dof: float = math.inf
 
 
 def fit_line_with_inputs(x: np.ndarray, fs: float, f0: float, inputs, *, half_band: float = LINE_INPUT_HALF_BAND,
@@ -135,12 +142,19 @@ def fit_line_with_inputs(x: np.ndarray, fs: float, f0: float, inputs, *, half_ba
     ``A`` against the residual ``e`` only: on the baseline at 100 km/h the background at 46.3 Hz falls by
     a factor 800-40 000 and the line interval narrows 28-185 times (``docs/verify.md``).
 
-    The interval then uses ``S_eff`` (:class:`LineFit`) in place of the analytic background: the
-    residual PSD is measured (Welch, bins within ``0.75 half_band`` of the line but > 2 bins from it),
-    scaled by ``n_eff / (n_eff - p)`` for the ``p`` fitted columns (``n_eff = 4 half_band T / ENBW``, the
-    band's real dof under the weights) and by the
-    line coefficients' variance inflation ``[(G^T W G)^-1]_line / [(L^T W L)^-1]_line`` (``G`` all
-    columns, ``L`` the line's two).
+    The interval then uses ``S_eff`` and ``dof`` (:class:`LineFit`) in place of the analytic background.
+    What the fit leaves is not a flat noise: it is the misfit of the gain model, a deterministic filter of
+    the input whose PSD has the shape of a squared second Legendre polynomial across the band (largest at
+    the centre and at the edges, nil at ~0.58 ``half_band`` from the centre: measured on the calibration's
+    osc3 channel, 3x lower 0.5-1.5 Hz from the line than at it). A PSD measured beside the line
+    (``S_residual``, kept for the report) therefore under-states the error at the line (coverage 66-82 %
+    at a nominal 90 %, docs/verify.md). Instead ``K`` (:func:`probe_count`) *probe lines* at
+    ``f0 +- 1.5 j / T`` (:data:`PROBE_SPACING`; within ``half_band / 8`` of the line where the record allows) are fitted jointly:
+    they hold no line, so their fitted amplitudes ``a_k`` are draws of the fit's error at the line's
+    frequency. ``E|A_est - A|^2 = v_0 mean(|a_k|^2 / v_k)`` with ``v`` the coefficients' variances per
+    unit white residual (the weighted fit's sandwich ``M G^T W^2 G M``, ``M = (G^T W G)^-1``), and the
+    estimate's degrees of freedom are Satterthwaite's from the same covariance (``~4 K``);
+    :func:`line_interval` carries them (a Student-like widening).
 
     Parameters
     ----------
@@ -182,27 +196,57 @@ def fit_line_with_inputs(x: np.ndarray, fs: float, f0: float, inputs, *, half_ba
         # (the analytic signal's derivative over i 2 pi, less f0 times itself)
         du = np.gradient(ua, 1 / fs) / (2j * np.pi) - f0 * ua
         cols += [ua.real, ua.imag, du.real, du.imag]
+    # probe lines at f0 +- 1.5 j / T (j = 1..K) fitted jointly: they hold no line, so their fitted amplitudes
+    # are the error the fit makes at their frequencies
+    n_pr = probe_count(x.size / fs, half_band)
+    f_pr = f0 + np.array([-1.0, 1.0])[:, None] * PROBE_SPACING * fs / x.size * np.arange(1, n_pr + 1)[None, :]
+    for fp in f_pr.ravel():
+        cols += [np.cos(2 * np.pi * fp * t), -np.sin(2 * np.pi * fp * t)]
     G = np.column_stack(cols)
     y = signal.sosfiltfilt(sos, x)
-    sw = np.sqrt(signal.get_window(window, x.size, fftbins=False))
+    w = signal.get_window(window, x.size, fftbins=False)
+    sw = np.sqrt(w)
     Gw = G * sw[:, None]
     coef, *_ = np.linalg.lstsq(Gw, y * sw, rcond=None)
     A = complex(coef[0], coef[1])
+    p_in = 2 + 4 * len(inputs)
     # residual PSD over the flat part of the pass band: bins of <= half_band / 8, at least 3 segments
     nps = min(2 ** int(math.ceil(math.log2(8 * fs / half_band))), 2 ** int(math.floor(math.log2(x.size / 2))))
     st = WelchSettings(fs=fs, nperseg=nps, noverlap=nps // 2)
-    er, e0 = welch(y - G @ coef, st), welch(y - G[:, :2] @ coef[:2], st)
+    er, e0 = welch(y - G[:, :p_in] @ coef[:p_in], st), welch(y - G[:, :2] @ coef[:2], st)
     m = (np.abs(er.f - f0) < 0.75 * half_band) & (np.abs(er.f - f0) > 2 * st.df)
     if not np.any(m):
         raise ValueError(f"half_band {half_band:g} Hz holds no Welch bin of {st.df:.3g} Hz beside the line")
     S_res, S_bg = float(np.mean(er.psd[m])), float(np.mean(e0.psd[m]))
-    p = G.shape[1]
-    n_eff = 4 * half_band * x.size / fs / window_enbw(window, x.size)  # real dof in the band, weighted
-    full = np.linalg.pinv(Gw.T @ Gw)
-    line = np.linalg.inv(Gw[:, :2].T @ Gw[:, :2])
-    inflation = float(np.trace(full[:2, :2]) / np.trace(line))
+    # covariance of the coefficients per unit white residual variance (the weights are not inverse
+    # variances: sandwich M G^T W^2 G M with M = (G^T W G)^-1, W = diag(w))
+    M = np.linalg.pinv(Gw.T @ Gw)
+    C = M @ (Gw.T @ (Gw * w[:, None])) @ M
+    v = np.array([C[i, i] + C[i + 1, i + 1] for i in range(0, C.shape[0], 2)])  # E|a|^2 per column pair
+    v_line, v_pr = v[0], v[p_in // 2:]
+    a_pr = coef[p_in::2] + 1j * coef[p_in + 1::2]
+    # sigma^2 = E|A_est - A|^2 estimated as v_line mean(|a_k|^2 / v_k); its Satterthwaite dof from C
+    d = np.repeat(1.0 / (v_pr * v_pr.size), 2)
+    DC = d[:, None] * C[p_in:, p_in:]
+    dof = float(np.trace(DC) ** 2 / np.trace(DC @ DC))
+    sigma2 = float(v_line * np.mean(np.abs(a_pr) ** 2 / v_pr))
+    T = x.size / fs
     return LineFit(amplitude=A, S_residual=S_res, S_background=S_bg,
-                   S_eff=S_res * n_eff / max(n_eff - p, 1.0) * max(inflation, 1.0), n_regressors=p)
+                   S_eff=sigma2 * T / (2 * window_enbw(window, x.size)), n_regressors=G.shape[1], dof=dof)
+
+
+def probe_count(T: float, half_band: float = LINE_INPUT_HALF_BAND) -> int:
+    """Probe lines per side of :func:`fit_line_with_inputs` (``PROBE_SPACING j / T``, up to an eighth of
+    ``half_band`` from the line), at least 2 and at most 8.
+
+    Parameters
+    ----------
+    T : float
+        Record length [s].
+    half_band : float
+        [Hz].
+    """
+    return int(min(8, max(2, math.floor(half_band / 8 * T / PROBE_SPACING))))
 
 
 def window_enbw(window: str, n: int) -> float:
@@ -244,7 +288,7 @@ def line_pvalue(amp_est: float, amp_pred: float, S_bg: float, T: float, enbw: fl
 
 
 def line_interval(amp_pred: float, S_bg: float, T: float, confidence: float,
-                  enbw: float = 1.0) -> tuple[float, float]:
+                  enbw: float = 1.0, dof: float = math.inf) -> tuple[float, float]:
     """Interval of the estimated line amplitude ``|A_est|`` under the hypothesis ``|A| = amp_pred``.
 
     Parameters
@@ -258,19 +302,52 @@ def line_interval(amp_pred: float, S_bg: float, T: float, confidence: float,
     confidence : float
     enbw : float
         Equivalent noise bandwidth of the fit's window (:func:`window_enbw`; 1: plain least squares).
+    dof : float
+        Degrees of freedom of ``S_bg`` when it is estimated from the record (:attr:`LineFit.dof`); inf: known.
 
     Returns
     -------
     (lo, hi) : float
         Quantiles of ``|A_est|`` [unit].
+
+    Notes
+    -----
+    With a finite ``dof`` the true background is ``S_bg dof / X``, ``X`` chi-square with ``dof`` degrees of
+    freedom, independent of ``A_est``; the quantiles are those of the non-central chi-square mixed over
+    ``X`` (generalised Gauss-Laguerre, 48 nodes). The mixture is exact at both ends: ``F(2, dof)`` without
+    a line, Student's t with ``dof`` for a strong one.
     """
     h, nc = _line_law(amp_pred, S_bg, T, enbw)
     a = (1 - confidence) / 2
+    if math.isfinite(dof):
+        return tuple(math.sqrt(q * h) for q in _mixed_ncx2_ppf([a, 1 - a], nc, dof))
     if nc < 1e-12:
         lo2, hi2 = stats.chi2.ppf([a, 1 - a], 2)
     else:
         lo2, hi2 = stats.ncx2.ppf([a, 1 - a], 2, nc)
     return math.sqrt(lo2 * h), math.sqrt(hi2 * h)
+
+
+def _mixed_ncx2_ppf(probs, nc: float, dof: float) -> list[float]:
+    """Quantiles ``q`` of ``E_X[ncx2(2, nc X / dof)]`` scaled by ``X / dof`` (``X`` chi-square, ``dof``)."""
+    from scipy.optimize import brentq
+    from scipy.special import gammaln, roots_genlaguerre
+
+    y, wq = roots_genlaguerre(48, dof / 2 - 1)  # X = 2 y, y ~ Gamma(dof / 2)
+    wq = wq / math.exp(gammaln(dof / 2))
+    s = 2 * y / dof  # h_true = h / s
+
+    def cdf(q):
+        return float(np.sum(wq * stats.ncx2.cdf(q * s, 2, nc * s))) if nc > 1e-12 else \
+            float(np.sum(wq * stats.chi2.cdf(q * s, 2)))
+
+    out = []
+    for pr in probs:
+        hi = max(stats.ncx2.ppf(pr, 2, nc) if nc > 1e-12 else stats.chi2.ppf(pr, 2), 1e-12)
+        while cdf(hi) < pr:
+            hi *= 2
+        out.append(brentq(lambda q: cdf(q) - pr, 0.0, hi, xtol=1e-14 * hi, rtol=1e-12))
+    return out
 
 
 @dataclass
@@ -337,7 +414,7 @@ class MovingAnalytic:
                    "ci_lo": lo, "ci_hi": hi, "passed": bool(lo <= abs(A_est[i]) <= hi), "fit": "single"}
             if inputs:
                 jf = fit_line_with_inputs(x, fs, float(f0), inputs, window=LINE_WINDOW)
-                lo2, hi2 = line_interval(abs(A_pred[j]), jf.S_eff, T, confidence, enbw)
+                lo2, hi2 = line_interval(abs(A_pred[j]), jf.S_eff, T, confidence, enbw, jf.dof)
                 rec.update({"amp_est_single": rec["amp_est"], "ci_lo_single": lo, "ci_hi_single": hi,
                             "amp_est": float(abs(jf.amplitude)), "ci_lo": lo2, "ci_hi": hi2,
                             "passed": bool(lo2 <= abs(jf.amplitude) <= hi2), "fit": "with inputs",

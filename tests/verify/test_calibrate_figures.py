@@ -49,14 +49,18 @@ def test_random_phase_rms_is_conservative_and_maxima_of_a_bimodal_spectrum_under
     assert by["maximum"].covered < lo, by["maximum"]
 
 
-@pytest.mark.xfail(strict=True, reason="measured: fit_line_with_inputs' S_eff under-states the fitted amplitude's "
-                   "error on the osc3 channel (65-69 % at a nominal 90 %, 100 records per method): see docs/verify.md")
-def test_line_amplitude_fitted_with_the_inputs_covers_its_level():
-    """The line fitted jointly with the logged input (the moving-frame check's fit) against its own S_eff."""
-    c, = F.figure_coverage("gaussian", 10.0, 80, seed=6, confidences=(0.90,), channels=("osc3",),
-                           figures=("line_amp_inputs",))
-    lo, hi = _region(c.n, c.confidence)
-    assert lo <= c.covered <= hi, c
+@pytest.mark.parametrize("method, channel", [("gaussian", "osc3"), ("random_phase", "osc40")])
+def test_line_amplitude_fitted_with_the_inputs_covers_its_level(method, channel):
+    """The line fitted jointly with the logged input (the moving-frame check's fit), judged against the probe
+    lines' S_eff and dof, covers 90 % and 99 % within the binomial acceptance region on 10 s records (the
+    old S_eff, the residual PSD measured beside the line, covered 66-82 % at 90 %: below the region's
+    lower end of 94 of 120)."""
+    cells = F.figure_coverage(method, 10.0, 120, seed=6, confidences=(0.90, 0.99), channels=(channel,),
+                              figures=("line_amp_inputs",), max_fits=120)
+    assert len(cells) == 2
+    for c in cells:
+        lo, hi = _region(c.n, c.confidence)
+        assert c.n == 120 and lo <= c.covered <= hi, (c, lo, hi)
 
 
 def test_pool_table_and_notes():

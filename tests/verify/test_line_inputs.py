@@ -38,7 +38,7 @@ def test_interval_covers_at_the_claimed_rate_and_is_far_narrower():
     for seed in range(seeds):
         y, xs = _record(seed)
         jf = fit_line_with_inputs(y, FS, F0, xs)
-        lo, hi = line_interval(AMP, jf.S_eff, T, confidence, enbw)
+        lo, hi = line_interval(AMP, jf.S_eff, T, confidence, enbw, jf.dof)
         miss += not lo <= abs(jf.amplitude) <= hi
         lo1, hi1 = line_interval(AMP, jf.S_background, T, confidence, enbw)
         ratios.append((hi1 - lo1) / (hi - lo))
