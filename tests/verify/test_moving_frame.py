@@ -7,6 +7,8 @@ reference computation of the moving-frame method.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -91,3 +93,20 @@ def test_stationary_error_at_250_kmh_matches_the_reference_computation(error_tab
     assert [round(b.fc, 1) for b in bands] == [31.6, 39.8, 50.1, 63.1, 79.4]
     np.testing.assert_allclose(err["ratio"]["contact1.force"][1], [1.091, 0.548, 0.936, 1.400, 0.809], atol=0.03)
     assert err["speeds_kmh"] == [10.0, 250.0]
+
+
+@pytest.mark.parametrize("dof", [4.0, 8.0, 30.0])
+def test_line_interval_with_estimated_background_matches_f_and_student_t(dof):
+    """With the background estimated on ``dof`` degrees of freedom, line_interval's mixture is exact at both
+    ends: no line, |A_est|^2 / h = 2 F(2, dof); a strong line (nc = 1e6), |A_est| = A + sqrt(h) t_dof to
+    first order in sqrt(h) / A (second-order term ~ t^2 sqrt(h) / (2 A) < 0.3 % of sqrt(h))."""
+    S, T, conf, enbw = 2e-3, 10.0, 0.99, 1.5
+    h = S * enbw / T
+    lo, hi = line_interval(0.0, S, T, conf, enbw, dof)
+    f_lo, f_hi = stats.f.ppf([0.005, 0.995], 2, dof)
+    assert lo**2 / h == pytest.approx(2 * f_lo, rel=1e-3) and hi**2 / h == pytest.approx(2 * f_hi, rel=1e-3)
+    amp = math.sqrt(1e6 * h)
+    lo, hi = line_interval(amp, S, T, conf, enbw, dof)
+    t = stats.t.ppf(0.995, dof)
+    assert (hi - amp) / math.sqrt(h) == pytest.approx(t, abs=1e-2 * t)
+    assert (amp - lo) / math.sqrt(h) == pytest.approx(t, abs=1e-2 * t)
