@@ -328,8 +328,12 @@ def line_interval(amp_pred: float, S_bg: float, T: float, confidence: float,
     return math.sqrt(lo2 * h), math.sqrt(hi2 * h)
 
 
+_RICE_NORMAL_NC = 1e5  # non-centrality above which the Rice law's normal limit replaces the exact series
+
+
 def _mixed_ncx2_ppf(probs, nc: float, dof: float) -> list[float]:
     """Quantiles ``q`` of ``E_X[ncx2(2, nc X / dof)]`` scaled by ``X / dof`` (``X`` chi-square, ``dof``)."""
+    from scipy import special
     from scipy.optimize import brentq
     from scipy.special import gammaln, roots_genlaguerre
 
@@ -337,9 +341,20 @@ def _mixed_ncx2_ppf(probs, nc: float, dof: float) -> list[float]:
     wq = wq / math.exp(gammaln(dof / 2))
     s = 2 * y / dof  # h_true = h / s
 
+    ncs = nc * s
+    big = ncs >= _RICE_NORMAL_NC
+
     def cdf(q):
-        return float(np.sum(wq * stats.ncx2.cdf(q * s, 2, nc * s))) if nc > 1e-12 else \
-            float(np.sum(wq * stats.chi2.cdf(q * s, 2)))
+        if nc <= 1e-12:
+            return float(np.sum(wq * stats.chi2.cdf(q * s, 2)))
+        # the series of the non-central chi-square costs ~sqrt(nc) terms: a strong line (nc ~ 1e7 against a
+        # quiet background) took 0.5 s per interval. There sqrt of ncx2(2, nc) is Rice(sqrt nc), whose
+        # normal limit with the mean's 1/(2 nu) correction is within 0.06 / nc of the exact cdf (measured).
+        p = np.empty_like(s)
+        p[~big] = special.chndtr(q * s[~big], 2, ncs[~big])
+        nu = np.sqrt(ncs[big])
+        p[big] = special.ndtr(np.sqrt(q * s[big]) - nu - 0.5 / nu)
+        return float(np.sum(wq * p))
 
     out = []
     for pr in probs:

@@ -110,3 +110,16 @@ def test_line_interval_with_estimated_background_matches_f_and_student_t(dof):
     t = stats.t.ppf(0.995, dof)
     assert (hi - amp) / math.sqrt(h) == pytest.approx(t, abs=1e-2 * t)
     assert (amp - lo) / math.sqrt(h) == pytest.approx(t, abs=1e-2 * t)
+
+
+@pytest.mark.parametrize("nc", [5e4, 2e5, 4.5e6])
+def test_mixed_ncx2_normal_limit_of_a_strong_line_matches_the_exact_series(nc, monkeypatch):
+    """Above _RICE_NORMAL_NC the mixture's nodes use the Rice law's normal limit (cdf error <= 0.06 / nc,
+    measured): the amplitude quantiles agree with the exact non-central chi-square series to 1e-7 relative
+    (the cdf error 0.06 / 1e5 moves a quantile of sqrt(q) ~ nu by < 1e-6 sigma, sigma / nu < 3e-3)."""
+    from verify import moving_frame as mf
+
+    fast = mf._mixed_ncx2_ppf([0.0005, 0.005, 0.995, 0.9995], nc, 7.8)
+    monkeypatch.setattr(mf, "_RICE_NORMAL_NC", math.inf)
+    exact = mf._mixed_ncx2_ppf([0.0005, 0.005, 0.995, 0.9995], nc, 7.8)
+    assert np.sqrt(fast) == pytest.approx(np.sqrt(exact), rel=1e-7)
