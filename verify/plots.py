@@ -51,7 +51,7 @@ from freqsolver import channels as vocab
 from .bands import nominal_frequency
 
 __all__ = [
-    "running_safety_plot",
+    "running_safety_plot", "SafetyFigures",
     "new_figure", "reset_axes", "PngRenderer", "psd_comparison", "band_ratio_plot", "moving_vs_fixed_plot",
     "figure_png",
     "axis_scales", "unit_text", "DPI",
@@ -655,6 +655,35 @@ def running_safety_plot(wheel: Mapping, *, axes=None, title: str = ""):
         ax.set_ylabel("probability density")
         _title(ax, f"{title}force histogram")
     return axes
+
+
+class SafetyFigures:
+    """PNGs of :func:`running_safety_plot`, one wheel after another on one reused figure.
+
+    A fresh 1 x 3 figure per wheel spends most of its time making tick objects (the log axes' ~200 minor
+    ticks); drawn again on the same axes after :func:`reset_axes` the PNG is the same, byte for byte
+    (8 wheels of a ``verify run``: 6.4 s fresh, 2.3 s reused, measured on the 2-core machine at load ~5).
+
+    Parameters
+    ----------
+    size : (float, float)
+        Figure size [in].
+    """
+
+    def __init__(self, size: tuple[float, float] = (13.5, 3.7)):
+        self._size = size
+        self._fig = None
+        self._axes = None
+
+    def png(self, wheel: Mapping, title: str = "") -> bytes:
+        """One wheel's figure as PNG bytes (arguments as for :func:`running_safety_plot`)."""
+        if self._fig is None:
+            self._fig, self._axes = new_figure(1, 3, size=self._size)
+        else:
+            for ax in self._axes:
+                reset_axes(ax)
+        running_safety_plot(wheel, axes=self._axes, title=title)
+        return figure_png(self._fig, keep=True)
 
 
 def _finite_num(x) -> bool:

@@ -754,18 +754,13 @@ def _comfort(sections: Mapping[str, Mapping | None]) -> list[dict]:
     return out
 
 
-def _safety_png(wheel: Mapping, title: str) -> bytes:
-    from . import plots
-
-    fig, axes = plots.new_figure(1, 3, size=(13.5, 3.7))
-    plots.running_safety_plot(wheel, axes=axes, title=title)
-    return plots.figure_png(fig)
-
-
 def _safety(s: Summary) -> dict | None:
     """Running safety per contact model: measured figures with intervals, each model's prediction and
     verdict (verify.contact), the curves on log axes, and a Hertz log's spectra against the equivalent
     linearisation."""
+    from . import plots
+
+    figs = plots.SafetyFigures()  # one figure redrawn per wheel: the same PNG bytes, a third of the time
     modes = []
     for mode in _modes(s):
         con = _opt(s.modes[mode].contact)
@@ -788,7 +783,7 @@ def _safety(s: Summary) -> dict | None:
                      "method": r["method"], "events": r["events"],
                      "models": [(r.get(m), r.get(m + "_verdict", "?")) for m in models]} for r in w["figures"]]
             cards.append({"wheel": j, "largest": w["largest"], "rows": rows,
-                          "png": _safety_png(w, f"{mode}, wheel {j}: ")})
+                          "png": figs.png(w, f"{mode}, wheel {j}: ")})
         modes.append({"mode": mode, "law": con.get("law", "linear"), "models": models, "spectra": spectra,
                       "cards": cards})
     if not modes:

@@ -175,3 +175,19 @@ def test_paper_command_writes_figures_claims_and_report(tmp_path, capsys):
 
     jsonschema.validate(json.loads((tmp_path / "summary.json").read_text()), json.loads(SCHEMA.read_text()),
                         cls=jsonschema.Draft202012Validator)
+
+
+def test_safety_figures_on_one_reused_figure_are_the_fresh_figures(short_run):
+    """verify.plots.SafetyFigures (one figure redrawn per wheel, as the report draws them): the same PNG bytes
+    as a fresh figure each."""
+    from verify import plots
+
+    _out, summary = short_run
+    wheels = [(w, f"{m}, wheel {j}: ") for m in ("fixed", "moving")
+              for j, w in summary["modes"][m]["contact"]["safety"]["wheels"].items()][:3]
+    assert len(wheels) == 3
+    figs = plots.SafetyFigures()
+    for w, title in wheels:
+        fig, axes = plots.new_figure(1, 3, size=(13.5, 3.7))
+        plots.running_safety_plot(w, axes=axes, title=title)
+        assert figs.png(w, title) == plots.figure_png(fig)
