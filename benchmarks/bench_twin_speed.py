@@ -9,7 +9,7 @@ dt = 2.5e-4 s, ramp 0.5 s + settle 0.5 s, seed 1, 2 elements per bay, the Foxglo
 run`` writes it), timed by ``time.process_time`` around the run (the machine is shared and loaded: wall time
 is printed beside it but is noisy). The variants are interleaved within each repeat, their order rotated:
 
-- ``old``: ``--old-python`` (default ``/work/venv/bin/python``, main's editable install) running this script;
+- ``old``: ``--old-python`` (default ``$RAILVIB_OLD_PYTHON``, else this interpreter: an A/A run) running this script;
 - ``new-regular``: this checkout with Exudyn's regular module (``TIMESIM_EXUDYN_MODULE=regular``);
 - ``new``: this checkout as it runs by default (the AVX2 module ``exudynCPPfast``).
 
@@ -33,7 +33,7 @@ import numpy as np
 
 TARGETS = {"fixed": 0.10, "moving": 0.50}
 DURATION = {"fixed": 10.0, "moving": 2.0}  # logged seconds (+ 1 s lead-in)
-OLD_PYTHON = "/work/venv/bin/python"
+OLD_PYTHON = os.environ.get("RAILVIB_OLD_PYTHON", sys.executable)  # the other install of the A/B (default: this one)
 
 
 def child(mode: str, duration: float, out: str) -> None:

@@ -7,7 +7,7 @@ commit unpacked with ``git archive BASE | tar -x -C DIR``) with this interpreter
 change alone when main has moved on.
 
 Each repeat runs the whole command in a fresh process, this checkout (``sys.executable``) and the old
-install (``--old-python``, default main's ``/work/venv/bin/python``) alternated so that the shared
+install (``--old-python``, default ``$RAILVIB_OLD_PYTHON``, else this interpreter) alternated so that the shared
 machine's load falls on both alike. Printed: the median wall and CPU time [s] of each (CPU: the
 command's user + system time with its forked workers, from ``resource.getrusage(RUSAGE_CHILDREN)``),
 their new/old ratios, and each stage's median wall time from ``summary.json``'s ``timings_s``.
@@ -26,12 +26,13 @@ import json
 import resource
 import statistics
 import subprocess
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-OLD_PYTHON = "/work/venv/bin/python"
+OLD_PYTHON = os.environ.get("RAILVIB_OLD_PYTHON", sys.executable)  # the other install of the A/B (default: this one)
 TARGET_S = 60.0
 
 
