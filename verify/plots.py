@@ -676,7 +676,20 @@ class SafetyFigures:
         self._axes = None
 
     def png(self, wheel: Mapping, title: str = "") -> bytes:
-        """One wheel's figure as PNG bytes (arguments as for :func:`running_safety_plot`)."""
+        """One wheel's figure as PNG bytes.
+
+        Parameters
+        ----------
+        wheel : mapping
+            One wheel's running-safety summary, as for :func:`running_safety_plot`.
+        title : str
+            Prefix of the panels' titles.
+
+        Returns
+        -------
+        bytes
+            The PNG.
+        """
         if self._fig is None:
             self._fig, self._axes = new_figure(1, 3, size=self._size)
         else:
