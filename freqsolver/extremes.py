@@ -221,7 +221,7 @@ def gaussian_maxima(f, psd, duration_s: float, fs: float, n_records: int, rng, *
     S = np.interp(fg, np.asarray(f, float), np.asarray(psd, float), left=0.0, right=0.0)
     S[0] = 0.0
     sd = np.sqrt(S * fs / N) / 2 * N  # Re(X e^{i theta}) has variance E|X|^2 / 2; irfft's 2/N on each line
-    hi, lo = np.empty(n_records), np.empty(n_records)
+    hi, lo = np.zeros(n_records), np.zeros(n_records)
     for i in range(0, n_records, batch):
         r = min(batch, n_records - i)
         X = (rng.standard_normal((r, fg.size)) + 1j * rng.standard_normal((r, fg.size))) * sd

@@ -350,7 +350,7 @@ def _mixed_ncx2_ppf(probs, nc: float, dof: float) -> list[float]:
         # the series of the non-central chi-square costs ~sqrt(nc) terms: a strong line (nc ~ 1e7 against a
         # quiet background) took 0.5 s per interval. There sqrt of ncx2(2, nc) is Rice(sqrt nc), whose
         # normal limit with the mean's 1/(2 nu) correction is within 0.06 / nc of the exact cdf (measured).
-        p = np.empty_like(s)
+        p = np.zeros_like(s)
         p[~big] = special.chndtr(q * s[~big], 2, ncs[~big])
         nu = np.sqrt(ncs[big])
         p[big] = special.ndtr(np.sqrt(q * s[big]) - nu - 0.5 / nu)

@@ -663,7 +663,7 @@ def _finish(out_dir, system, speed, seed, method, cmp, runs, recording, timings,
     timings["report"] = time.perf_counter() - t
     if recording is not None:
         t = time.perf_counter()
-        recording.close(psd_images=report.psd_images, texts={"summary": summary_text(summary.to_dict())})
+        recording.close(psd_images=report.psd_images, texts={"summary": summary_text(summary)})  # the record itself: no dict round trip
         timings["rrd"] = time.perf_counter() - t  # what the recording added to this call's time
         if recording.background:
             timings["rrd_background"] = recording.worker_s  # the worker's own time, beside the report
