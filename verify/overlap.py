@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
 import sys
 import threading
 import time
@@ -62,6 +63,10 @@ def can_fork() -> bool:
 def _init(args) -> None:
     global _args
     _args = args
+    # the parent owns an interruption (a terminal's Ctrl-C reaches the whole group): it asks this worker to
+    # abort and shuts the pool down; the inherited handler raised here too and printed the worker's traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _start() -> float:
