@@ -148,6 +148,34 @@ def test_a_killed_worker_is_an_error_not_a_hang(log_path):
 
 
 @needs_fork
+def test_a_ctrl_c_to_the_whole_group_leaves_the_worker_to_the_parent(log_path):
+    """A terminal's Ctrl-C reaches the worker too: it ignores it (no traceback of its own on stderr), and the
+    parent's interruption aborts it through the pool: no recording, no partial file."""
+    out = log_path.parent / "interrupted.rrd"
+    proc = _in_fresh_process(f"""
+        import multiprocessing, os, signal, time
+        from freqsolver.interrupt import Interrupted, handle_signals
+        from timesim.mcaplog import read_log
+        from verify.overlap import RecordingJob
+        log = read_log({str(log_path)!r})
+        try:
+            with handle_signals(), RecordingJob(log, {str(out)!r}) as job:
+                job._started.result()
+                (worker,) = multiprocessing.active_children()
+                os.kill(worker.pid, signal.SIGINT)  # what the group's Ctrl-C sends the worker
+                time.sleep(0.5)
+                assert worker.is_alive()
+                os.kill(os.getpid(), signal.SIGINT)  # and the parent
+                time.sleep(5)
+        except Interrupted:
+            print("Interrupted")
+    """)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Interrupted" in proc.stdout and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert not out.exists() and not out.with_name(out.name + ".part").exists()
+
+
+@needs_fork
 def test_verify_compare_writes_its_recording_from_the_worker(tmp_path_factory):
     """The command as users run it: a fresh process, so the worker is used; the recording holds the report's images."""
     import json
