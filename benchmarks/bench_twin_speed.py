@@ -9,9 +9,12 @@ dt = 2.5e-4 s, ramp 0.5 s + settle 0.5 s, seed 1, 2 elements per bay, the Foxglo
 run`` writes it), timed by ``time.process_time`` around the run (the machine is shared and loaded: wall time
 is printed beside it but is noisy). The variants are interleaved within each repeat, their order rotated:
 
-- ``old``: ``--old-python`` (default ``$RAILVIB_OLD_PYTHON``, else this interpreter: an A/A run) running this script;
-- ``new-regular``: this checkout with Exudyn's regular module (``TIMESIM_EXUDYN_MODULE=regular``);
-- ``new``: this checkout as it runs by default (the AVX2 module ``exudynCPPfast``).
+- ``old``: ``--old-python`` (default ``$RAILVIB_OLD_PYTHON``, else this interpreter) with the packages it has
+  installed (e.g. main's editable install);
+- ``new``: this checkout (its root put on ``PYTHONPATH`` of the child), as it runs by default.
+
+Both with Exudyn's default module (``exudynCPPfast``; ``TIMESIM_EXUDYN_MODULE=regular`` in the caller's
+environment selects the regular one for both).
 
 Printed: the median CPU (and wall) seconds per simulated second of each, the ratios to ``old``, and, from the
 first repeat's logs, how far each new log is from the old one (bit-identical channels, largest
@@ -58,8 +61,15 @@ def child(mode: str, duration: float, out: str) -> None:
                       "integrate_wall": s.wall}))
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
 def _one(python: str, env_extra: dict, mode: str, duration: float, out: Path) -> dict:
     env = dict(os.environ, **env_extra)
+    env.pop("PYTHONPATH", None)
+    if python == sys.executable and not env_extra.get("_OLD"):  # this checkout, whatever the interpreter has installed
+        env["PYTHONPATH"] = str(ROOT)
+    env.pop("_OLD", None)
     p = subprocess.run([python, __file__, "--child", mode, str(duration), str(out)], capture_output=True, text=True,
                        env=env, check=True)
     return json.loads(p.stdout.strip().splitlines()[-1])
@@ -84,9 +94,7 @@ def compare_logs(a: Path, b: Path) -> tuple[int, int, float]:
 
 
 def bench(mode: str, repeats: int, old_python: str, duration: float) -> None:
-    variants = {"old": (old_python, {"TIMESIM_EXUDYN_MODULE": "regular"}),
-                "new-regular": (sys.executable, {"TIMESIM_EXUDYN_MODULE": "regular"}),
-                "new": (sys.executable, {})}
+    variants = {"old": (old_python, {"_OLD": "1"}), "new": (sys.executable, {})}
     names = list(variants)
     res: dict[str, list[dict]] = {n: [] for n in names}
     with tempfile.TemporaryDirectory() as tmp:

@@ -627,7 +627,9 @@ class MovingContactTwin:
     ``sum_j kh d_j d_j^T`` (``d_j``: the Hermite shape functions of the
     element under wheel j on the rail coordinates, -1 on the wheel) and its
     load ``-kh r_j d_j`` are rewritten before every step for the wheels'
-    positions at the end of the step. The residual is then evaluated in C++;
+    positions at the end of the step (built for a whole block of steps at once,
+    when the block's inputs are fetched; the step functions only hand rows to
+    Exudyn and read the state). The residual is then evaluated in C++;
     modified Newton keeps a factorisation while it converges and refactorises
     when the wheels have moved enough for the contraction to drop.
 
@@ -643,9 +645,10 @@ class MovingContactTwin:
     wheel_dofs : sequence of int
         Vehicle coordinate of each wheel.
     contact : callable
-        ``contact(t) -> (dofs (nw, 4), g (nw, 4), g1 (nw, 4), g2 (nw, 4))``:
-        the rail coordinates (indices into q) of the element under each wheel
-        at time t and the Hermite weights of deflection, slope and curvature.
+        ``contact(t) -> (dofs (nb, nw, 4), g (nb, nw, 4), g1 (nb, nw, 4), g2 (nb, nw, 4)[, c (nb, nw)])``
+        for times ``t`` (nb,): the rail coordinates (indices into q) of the element under each wheel
+        and the shape-function weights of deflection, slope and curvature (Timoshenko elements: and
+        the interior-load compliance ``c``), for a whole block of steps at once.
     kh : float
         Contact stiffness [N/m].
     q0 : ndarray, shape (n,)
@@ -678,15 +681,16 @@ class MovingContactTwin:
                                         jacobianUserFunction=_dummy_jacobian))
         self._nc = 10 + n_rail  # coordinates of the contact object (vehicle + rail nodes)
         nw = self.wheel_dofs.size
-        self._idx = np.zeros((nw, 5), dtype=int)
-        self._idx[:, 4] = self.wheel_dofs
-        self._d = -np.ones((nw, 5))
-        self._trip = np.empty((nw * 25, 3))
-        self._F = np.zeros(self._nc)
-        self._F_last = np.zeros(0, dtype=int)
         empty = exu.MatrixContainer()
         empty.SetWithSparseMatrix(np.zeros((0, 3)), self._nc, self._nc, useDenseMatrix=False)
-        Kc, Fc = self._contact_matrices(0.0, np.zeros(len(self.wheel_dofs)))
+        trip0, F0c, idx0, d0 = self._contact_block(np.zeros(1), np.zeros((1, nw)))
+        Kc = exu.MatrixContainer()
+        Kc.SetWithSparseMatrix(trip0[0], self._nc, self._nc, useDenseMatrix=False)
+        Fc = F0c[0]
+        # the elements under the wheels at the current step, rewritten in place by the pre-step function
+        # (the contact law's user force reads them)
+        self._idx, self._d = idx0[0].copy(), d0[0].copy()
+        self._rows_now: list = [None, None, None]  # the same rows as lists, for the contact law in plain floats
         self.law = law
         self._r_now = np.zeros(nw)
         self._legacy = _legacy_loop()
@@ -714,17 +718,22 @@ class MovingContactTwin:
 
     def _scalar_contact_force(self, xs: np.ndarray, scalar: Callable) -> Callable:
         """The contact law's user force in plain floats: reads the 5 coordinates of each contact from the
-        list ``q`` (never converts its ~250 entries), returns the force as an array with 20 entries set."""
+        list ``q`` (never converts its ~250 entries), returns the force as an array with 20 entries set.
+
+        The step's rows as lists come from the pre-step function (:attr:`_rows_now`), once per step
+        rather than once per Newton iteration (7.6 per step)."""
         idx, d, r_now = self._idx, self._d, self._r_now
         nw = idx.shape[0]
         xs = [float(v) for v in xs]
         Fu = np.zeros(self._nc)
         touched: list = []
+        rows = self._rows_now
 
         def contact_force(mbs_, t, item, q, q_t):
             nonlocal touched
-            # idx, d: the elements under the wheels at this step (set by the pre-step function)
-            I, W, r = idx.tolist(), d.tolist(), r_now.tolist()
+            if rows[0] is None:  # before the first step (the initial accelerations): the arrays hold t = 0
+                rows[:] = [idx.tolist(), d.tolist(), r_now.tolist()]
+            I, W, r = rows
             Fu[touched] = 0.0
             vals = []
             for j in range(nw):
@@ -733,37 +742,55 @@ class MovingContactTwin:
                      + r[j] - xs[j])
                 c = scalar(x)
                 vals.extend([-c * w for w in wj])
-            touched = [i for ij in I for i in ij]  # a copy: idx is rewritten in place by the next pre-step
+            touched = [i for ij in I for i in ij]
             Fu[touched] = vals  # wheels are metres apart: no coordinate twice
             return Fu
 
         return contact_force
 
-    def _contact_matrices(self, t: float, r: np.ndarray):
+    def _contact_block(self, t: np.ndarray, r: np.ndarray):
+        """The contact springs' triplets and load for the steps ending at the times ``t``.
+
+        Parameters
+        ----------
+        t : ndarray, shape (nb,)
+            End-of-step times [s].
+        r : ndarray, shape (nb, nw)
+            Irregularity under each wheel at those times [m].
+
+        Returns
+        -------
+        trip : ndarray, shape (nb, nw * 25, 3)
+            Per step, the (row, col, value) triplets of ``sum_j k_j d_j d_j^T`` [N/m].
+        F : ndarray, shape (nb, nc)
+            Per step, the load ``-k_j r_j d_j`` on the contact object's coordinates [N].
+        idx : ndarray of int, shape (nb, nw, 5)
+            Per step, the coordinates of ``d_j``: the element's four rail coordinates, then the wheel.
+        d : ndarray, shape (nb, nw, 5)
+            Per step, ``d_j``: the element's shape-function weights, then -1.
+        """
         geo = self.contact(t)
         dofs, g = geo[0], geo[1]
+        nb, nw = dofs.shape[0], self.wheel_dofs.size
         # Timoshenko elements: the element's interior-load compliance c_j in series with the spring,
         # k_j = kh / (1 + kh c_j) (c_j = 0 on a node; Hermite elements give no c and kh itself)
-        k = self.kh if len(geo) < 5 else (self.kh / (1.0 + self.kh * geo[4]))[:, None]
-        idx = self._idx
-        idx[:, :4] = dofs
-        d = self._d
-        d[:, :4] = g
+        k = self.kh if len(geo) < 5 else (self.kh / (1.0 + self.kh * geo[4]))[:, :, None]
+        idx = np.zeros((nb, nw, 5), dtype=np.int64)
+        idx[:, :, :4] = dofs
+        idx[:, :, 4] = self.wheel_dofs
+        d = -np.ones((nb, nw, 5))
+        d[:, :, :4] = g
         # a shape function that is exactly 0 (wheel on a node) would give a zero triplet,
         # which Exudyn rejects; 1e-300 instead changes nothing physically
         dd = np.where(d == 0.0, 1e-300, d)
-        trip = self._trip
-        trip[:, 0] = idx[:, _ROWS5].ravel()
-        trip[:, 1] = idx[:, _COLS5].ravel()
-        trip[:, 2] = ((k[:, :, None] if len(geo) > 4 else k) * (dd[:, :, None] * dd[:, None, :])).ravel()
-        Kc = exu.MatrixContainer()
-        Kc.SetWithSparseMatrix(trip, self._nc, self._nc, useDenseMatrix=False)
-        F = self._F
-        F[self._F_last] = 0.0
-        flat = idx.ravel()
-        F[flat] = (-k * r[:, None] * d).ravel()  # the bump pushes the wheel up and the rail down
-        self._F_last = flat.copy()  # wheels are metres apart: no coordinate appears twice
-        return Kc, F
+        trip = np.zeros((nb, nw * 25, 3))
+        trip[:, :, 0] = idx[:, :, _ROWS5].reshape(nb, -1)
+        trip[:, :, 1] = idx[:, :, _COLS5].reshape(nb, -1)
+        trip[:, :, 2] = ((k[:, :, :, None] if len(geo) > 4 else k) * (dd[:, :, :, None] * dd[:, :, None, :])).reshape(nb, -1)
+        F = np.zeros((nb, self._nc))
+        # the bump pushes the wheel up and the rail down; wheels are metres apart: no coordinate twice
+        F[np.arange(nb)[:, None], idx.reshape(nb, -1)] = (-k * r[:, :, None] * d).reshape(nb, -1)
+        return trip, F, idx, d
 
     def run(self, n_steps: int, inputs: Callable, on_block: Callable, *, block: int = 1000,
             record_from: int = 1, record_every: int = 1) -> None:
@@ -802,88 +829,96 @@ class MovingContactTwin:
         wd = self.wheel_dofs
         nw = wd.size
         V = self.speed
-        state = {"u": None, "u0": 1, "j": 0}
+        nc = self._nc
+        law = self.law is not None
+        state = {"u": None, "u0": 1, "j": 0, "trip": None, "F": None, "idx": None, "d": None, "loc": None}
 
         def fetch(k):
-            state["u"], state["u0"] = _fetch_inputs(inputs, k, block, nw), k
+            # the whole block's contact geometry and matrices at once, at the times Exudyn will give the
+            # step functions (t_k = k dt, bit for bit); per step only the hand-over to Exudyn is left
+            u = _fetch_inputs(inputs, k, block, nw)
+            t = np.arange(k, k + block) * dt
+            trip, F, idx, d = self._contact_block(t, np.ascontiguousarray(u[:nw].T))
+            state.update(u=u, u0=k, trip=trip, F=F, idx=idx, d=d, loc=idx[:, :, :4] - 10)
 
         fetch(1)
         # only [:, :nb] of the buffers, written in this run, ever leaves (flush)
-        bufv = np.empty((3, 10, block))
-        bufr = {key: np.empty((nw, block)) for key in ("w", "w_t", "w_tt", "x", "f")}
-        bufr["u"] = np.empty((state["u"].shape[0], block))
-        kbuf = np.empty(block, dtype=np.int64)
+        bufv = np.zeros((3, 10, block))
+        bufq = np.zeros((3, block, nw, 4))  # rail coordinates of the element under each wheel
+        bufu = np.zeros((state["u"].shape[0], block))
+        kbuf = np.zeros(block, dtype=np.int64)
 
-        def u_at(k):
-            """All input rows at step k (fetching the next block when k leaves this one)."""
+        obj_c = self._obj_c
+        set_param = mbs.SetObjectParameter
+        r_now, idx_now, d_now, rows_now = self._r_now, self._idx, self._d, self._rows_now
+        Container = exu.MatrixContainer
+
+        def pre(mbs_, t):
+            k = int(t * inv_dt + 0.5)  # end-of-step time
             i = k - state["u0"]
             if i >= block:
                 fetch(k)
                 i = 0
-            return state["u"][:, i]
-
-        obj_c = self._obj_c
-        set_param = mbs.SetObjectParameter
-        r_now = self._r_now
-
-        def pre(mbs_, t):
-            k = int(t * inv_dt + 0.5)  # end-of-step time
-            r = u_at(k)[:nw]
-            Kc, F = self._contact_matrices(t, r)
+            Kc = Container()
+            Kc.SetWithSparseMatrix(state["trip"][i], nc, nc, useDenseMatrix=False)
             set_param(obj_c, "stiffnessMatrix", Kc)
-            set_param(obj_c, "forceVector", F)
-            r_now[:] = r  # for the contact law's user force
+            set_param(obj_c, "forceVector", state["F"][i])
+            if law:  # the contact law's user force reads this step's elements and irregularity
+                idx_now[:] = state["idx"][i]
+                d_now[:] = state["d"][i]
+                r_now[:] = state["u"][:nw, i]
+                rows_now[:] = [idx_now.tolist(), d_now.tolist(), r_now.tolist()]
             return True
 
         OV = exu.OutputVariableType
+        OVq, OVv, OVa = OV.Coordinates, OV.Coordinates_t, OV.Coordinates_tt
         nv, nr = self._nodes[0], self._nodes[1]
         get_out = mbs.GetNodeOutput
-        rows = np.arange(nw)[:, None]
 
         def flush():
             nb = state["j"]
-            if nb:
-                on_block(kbuf[:nb].copy(), bufv[0, :, :nb].copy(), bufv[1, :, :nb].copy(), bufv[2, :, :nb].copy(),
-                         {key: val[:, :nb].copy() for key, val in bufr.items()})
             state["j"] = 0
+            if not nb:
+                return
+            ks = kbuf[:nb].copy()
+            geo = self.contact(ks * dt)  # the same times as the steps'
+            g, g1, g2 = geo[1:4]
+            qr, qrt, qrtt = bufq[0, :nb], bufq[1, :nb], bufq[2, :nb]
+            qv = bufv[0, :, :nb].copy()
+            u = bufu[:, :nb].copy()
+            w = (g * qr).sum(-1).T
+            # total derivatives along the contact point moving at V
+            w_t = ((g * qrt).sum(-1) + V * (g1 * qr).sum(-1)).T
+            w_tt = ((g * qrtt).sum(-1) + 2 * V * (g1 * qrt).sum(-1) + V * V * (g2 * qr).sum(-1)).T
+            x = w + u[:nw] - qv[wd]
+            if len(geo) > 4:  # series compliance: force k_j x; true compression and rail deflection less c_j f
+                c = geo[4].T
+                f = kh * x / (1.0 + kh * c)
+                x = x - c * f
+                w = w - c * f
+            rail = {"w": np.ascontiguousarray(w), "w_t": np.ascontiguousarray(w_t), "w_tt": np.ascontiguousarray(w_tt),
+                    "x": np.ascontiguousarray(x), "f": kh * x, "u": u}
+            on_block(ks, qv, bufv[1, :, :nb].copy(), bufv[2, :, :nb].copy(), rail)
 
         def post(mbs_, t):
             k = int(t * inv_dt + 0.5)
             if k < record_from or (k - record_from) % record_every:
                 return True
             j = state["j"]
-            qv = get_out(nv, OV.Coordinates)
-            bufv[0, :, j] = qv
-            bufv[1, :, j] = get_out(nv, OV.Coordinates_t)
-            bufv[2, :, j] = get_out(nv, OV.Coordinates_tt)
-            geo = self.contact(t)
-            dofs, g, g1, g2 = geo[:4]
-            loc = dofs - 10
-            qr = np.asarray(get_out(nr, OV.Coordinates))[loc]
-            qrt = np.asarray(get_out(nr, OV.Coordinates_t))[loc]
-            qrtt = np.asarray(get_out(nr, OV.Coordinates_tt))[loc]
-            w = (g * qr).sum(1)
-            # total derivatives along the contact point moving at V
-            bufr["w"][:, j] = w
-            bufr["w_t"][:, j] = (g * qrt).sum(1) + V * (g1 * qr).sum(1)
-            bufr["w_tt"][:, j] = (g * qrtt).sum(1) + 2 * V * (g1 * qrt).sum(1) + V * V * (g2 * qr).sum(1)
-            u = u_at(k)
-            x = w + u[:nw] - qv[wd]
-            if len(geo) > 4:  # series compliance: force k_j x; true compression and rail deflection less c_j f
-                c = geo[4]
-                f = kh * x / (1.0 + kh * c)
-                x = x - c * f
-                bufr["w"][:, j] = w - c * f
-            bufr["x"][:, j] = x
-            bufr["f"][:, j] = kh * x
-            bufr["u"][:, j] = u
+            i = k - state["u0"]  # this step's row of the current input block (the pre-step fetched it)
+            bufv[0, :, j] = get_out(nv, OVq)
+            bufv[1, :, j] = get_out(nv, OVv)
+            bufv[2, :, j] = get_out(nv, OVa)
+            loc = state["loc"][i]
+            bufq[0, j] = get_out(nr, OVq)[loc]
+            bufq[1, j] = get_out(nr, OVv)[loc]
+            bufq[2, j] = get_out(nr, OVa)[loc]
+            bufu[:, j] = state["u"][:, i]
             kbuf[j] = k
             state["j"] = j + 1
             if j + 1 == block:
                 flush()
             return True
 
-        del rows
-        # the per-step contact matrix is a new MatrixContainer by design
         _solve_quietly(mbs, s, n_steps, pre, post, reuse_pattern=True, no_gc=not self._legacy)
         flush()

@@ -107,8 +107,6 @@ class MovingModel:
         self._w_static = G @ self.q_static - c0 * self.contact_preload  # static rail deflection at t = 0 [m]
         self._x_static = x_geo - c0 * self.contact_preload  # static compression coordinate at t = 0 [m]
         self._X0 = X0
-        self._X0f = [float(x) for x in X0]
-        self._geo_t = None
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -118,16 +116,7 @@ class MovingModel:
     def contact(self, t: float):
         """Rail coordinates and shape-function weights under every wheel at time ``t`` [s].
 
-        Euler-Bernoulli (Hermite) rows are written inline in plain floats (four
-        wheels are too few for numpy to pay off; they equal
-        :func:`timesim.assembly.shape_rows` to round-off); the Timoshenko
-        element's rows come from :func:`timesim.assembly.shape_rows`, all four
-        wheels in one call.
-
-        Parameters
-        ----------
-        t : float
-            Time [s]; wheel j is at ``X_j(0) + v t`` on the ring.
+        One row of :meth:`contact_steps`.
 
         Returns
         -------
@@ -139,42 +128,50 @@ class MovingModel:
             Timoshenko elements only (a fifth item): the interior-load compliance under each wheel
             [m/N] (:func:`timesim.assembly.interior_compliance`).
         """
-        if t == self._geo_t:  # the pre- and post-step functions ask for the same t
-            return self._geo
+        return tuple(a[0] for a in self.contact_steps(np.array([float(t)])))
+
+    def contact_steps(self, t: np.ndarray):
+        """Rail coordinates and shape-function weights under every wheel at the times ``t`` [s].
+
+        Wheel j is at ``X_j(0) + v t`` on the ring. The twin asks for a whole block of steps at once
+        (``t_k = k dt``, the times Exudyn's step functions are given, bit for bit): per step in Python
+        this geometry and the contact matrices built from it cost ~25 % of a moving step (cProfile,
+        benchmarks/PROFILE_twin.md). Every value is the same elementwise arithmetic as one step's.
+
+        Parameters
+        ----------
+        t : ndarray, shape (nb,)
+            Times [s].
+
+        Returns
+        -------
+        dofs : ndarray of int, shape (nb, 4, 4)
+            Rail coordinates (into q) of the element under each wheel (step, wheel, w1 theta1 w2 theta2).
+        g, g1, g2 : ndarray, shape (nb, 4, 4)
+            Shape-function weights of deflection [-, m], slope [1/m, -] and curvature [1/m^2, 1/m].
+        c : ndarray, shape (nb, 4)
+            Timoshenko elements only (a fifth item): the interior-load compliance under each wheel [m/N].
+        """
         m = self.track
         h, ne_tot, nn, r0 = m.h, m.n_bays * m.ne, m.n_nodes, m.slices["rail"].start
-        D, G0, G1, G2 = [], [], [], []
+        t = np.asarray(t, dtype=float)
+        s = ((self._X0[None, :] + self.speed * t[:, None] - m.x_first) / h) % ne_tot
+        e = np.floor(s + 1e-12).astype(np.int64) % ne_tot
+        x = np.minimum(np.maximum(s - e, 0.0), 1.0)
+        d0 = r0 + 2 * e
+        d1 = r0 + 2 * ((e + 1) % nn)
+        dofs = np.stack([d0, d0 + 1, d1, d1 + 1], axis=-1)
         if m.shear_phi is not None:
-            xs = []
-            for j in range(NW):
-                s = ((self._X0f[j] + self.speed * t - m.x_first) / h) % ne_tot
-                e = int(s + 1e-12) % ne_tot
-                xs.append(min(max(s - e, 0.0), 1.0))
-                d0 = r0 + 2 * e
-                d1 = r0 + 2 * ((e + 1) % nn)
-                D.append((d0, d0 + 1, d1, d1 + 1))
-            g, g1, g2 = (np.ascontiguousarray(r.T) for r in shape_rows(m, np.array(xs)))
-            self._geo_t = t
+            rows = shape_rows(m, x.ravel())  # each (4, nb * 4)
+            g, g1, g2 = (np.ascontiguousarray(r.T.reshape(x.shape + (4,))) for r in rows)
             # the element's own deflection under a load inside it, in series with the contact spring
-            self._geo = (np.array(D), g, g1, g2, interior_compliance(m, np.array(xs)))
-            return self._geo
-        for j in range(NW):  # plain floats and lists: four wheels are too few for numpy to pay off
-            s = ((self._X0f[j] + self.speed * t - m.x_first) / h) % ne_tot
-            e = int(s + 1e-12) % ne_tot
-            x = min(max(s - e, 0.0), 1.0)
-            x2 = x * x
-            x3 = x2 * x
-            d0 = r0 + 2 * e
-            d1 = r0 + 2 * ((e + 1) % nn)
-            D.append((d0, d0 + 1, d1, d1 + 1))
-            G0.append((1 - 3 * x2 + 2 * x3, h * (x - 2 * x2 + x3), 3 * x2 - 2 * x3, h * (x3 - x2)))
-            G1.append(((-6 * x + 6 * x2) / h, 1 - 4 * x + 3 * x2, (6 * x - 6 * x2) / h, 3 * x2 - 2 * x))
-            G2.append(((-6 + 12 * x) / (h * h), (-4 + 6 * x) / h, (6 - 12 * x) / (h * h), (-2 + 6 * x) / h))
-        dofs = np.array(D)
-        g, g1, g2 = np.array(G0), np.array(G1), np.array(G2)
-        self._geo_t = t
-        self._geo = (dofs, g, g1, g2)
-        return self._geo
+            return dofs, g, g1, g2, interior_compliance(m, x.ravel()).reshape(x.shape)
+        x2 = x * x
+        x3 = x2 * x
+        g = np.stack([1 - 3 * x2 + 2 * x3, h * (x - 2 * x2 + x3), 3 * x2 - 2 * x3, h * (x3 - x2)], axis=-1)
+        g1 = np.stack([(-6 * x + 6 * x2) / h, 1 - 4 * x + 3 * x2, (6 * x - 6 * x2) / h, 3 * x2 - 2 * x], axis=-1)
+        g2 = np.stack([(-6 + 12 * x) / (h * h), (-4 + 6 * x) / h, (6 - 12 * x) / (h * h), (-2 + 6 * x) / h], axis=-1)
+        return dofs, g, g1, g2
 
     def simulate(self, n_steps: int, inputs: Callable, on_block: Callable, *, block: int = 1000,
                  record_from: int = 1, record_every: int = 1) -> None:
@@ -264,7 +261,7 @@ class MovingModel:
             if np.any(keep):
                 on_block(ks_out[keep], out)
 
-        twin = MovingContactTwin(m.M, m.C, m.K, m.gravity, m.slices["rail"].stop - 10, (6, 7, 8, 9), self.contact,
+        twin = MovingContactTwin(m.M, m.C, m.K, m.gravity, m.slices["rail"].stop - 10, (6, 7, 8, 9), self.contact_steps,
                                  m.kh, self.q_static, self.integrator, speed=self.speed, law=self.contact_setup.exudyn_law())
         # integrate `delay` steps more so the filter's output reaches the last logged step
         twin.run(n_steps + delay, stacked_inputs(inputs), got, block=block, record_from=start, record_every=1)

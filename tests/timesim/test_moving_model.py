@@ -73,3 +73,43 @@ def test_antialias_filter_meets_its_specification(dec):
     stopband = w >= 0.5 / dec
     assert np.max(np.abs(np.abs(h[passband]) - 1)) < 1e-3  # 80 dB Kaiser: ripple ~1e-4
     assert 20 * np.log10(np.max(np.abs(h[stopband]))) < -75
+
+
+@pytest.mark.parametrize("rail_model", ["fe", "timoshenko"])
+def test_block_contact_rows_are_the_elements_shape_functions(rail_model):
+    """The twin builds a block of steps' contact rows at once (``contact_steps``): every row is the
+    element under the wheel (found independently from its travelled distance) and its shape functions
+    (``freqsolver.rail.hermite_shape``; Timoshenko: ``timesim.assembly.shape_rows`` one wheel at a
+    time) at the wheel's place in it, to round-off (1e-12: a few ulp of the ~1 weights); and a single
+    time's rows (``contact``) are that block's row, bit for bit. Tolerance: the place in the element
+    computed two ways agrees to ~1e-13 of an element (a few ulp of a distance along the ring in
+    elements); 1e-12 of an element times the largest slope of a row family in it (12 / h^d for the
+    d-th derivative's weights) bounds the rows' difference."""
+    from freqsolver.rail import hermite_shape
+    from timesim.assembly import interior_compliance, shape_rows
+
+    s = load_system(overrides={"track.rail_model": rail_model})
+    mm = MovingModel(s, IntegratorSettings(dt=2.5e-4), ring_bays=60, speed=250 / 3.6)
+    m = mm.track
+    rng = np.random.default_rng(7)
+    t = np.sort(rng.uniform(0.0, 2.0, 40))  # ~1.5 laps of the 36 m ring: wraps and node crossings
+    t[:2] = [0.0, m.h / mm.speed]  # the start and a wheel exactly one element further
+    geo = mm.contact_steps(t)
+    ne_tot, r0 = m.n_bays * m.ne, m.slices["rail"].start
+    for i, ti in enumerate(t):
+        for j in range(4):
+            dist = (m.wheel_X[j] + mm.speed * ti - m.x_first) % (ne_tot * m.h)
+            e = int(np.floor(dist / m.h + 1e-12)) % ne_tot
+            x = min(max(dist / m.h - e, 0.0), 1.0)
+            n0, n1 = e, (e + 1) % m.n_nodes
+            assert geo[0][i, j].tolist() == [r0 + 2 * n0, r0 + 2 * n0 + 1, r0 + 2 * n1, r0 + 2 * n1 + 1]
+            if rail_model == "fe":
+                ref = [hermite_shape(x * m.h, m.h, d) for d in range(3)]
+            else:
+                ref = [r[:, 0] for r in shape_rows(m, np.array([x]))]
+                assert abs(geo[4][i, j] - interior_compliance(m, np.array([x]))[0]) < 1e-12 * 1e-9
+            for d in range(3):
+                np.testing.assert_allclose(geo[1 + d][i, j], ref[d], rtol=0, atol=1e-12 * 12 * m.h ** -d)
+    one = mm.contact(float(t[5]))
+    for a, b in zip(one, geo):
+        assert np.array_equal(a, b[5])
