@@ -708,16 +708,89 @@ def slepian_force(f, S, P0: float, slope, t):
 
 
 def _slepian_parts(f, S, t):
-    """``((1 - R/R0, R'/(-R''0)), (their derivatives))``: the Slepian force is linear in ``P0`` and the slope."""
-    f, S, t = np.asarray(f, float), np.asarray(S, float), np.asarray(t, float)
+    """``((1 - R/R0, R'/(-R''0)), (their derivatives))``: the Slepian force is linear in ``P0`` and the slope.
+
+    The covariance and its derivatives are the trapezoidal rule in f, as products of the
+    (nt, nf) cosine and sine tables with the rule's weights times ``S``, ``w S``, ``w^2 S``
+    (:func:`_trig_sums`; the three trapezoids over (nt, nf) temporaries took 0.55 s per wheel on
+    `verify run`'s 8000-line grid, measured). The same history is asked for by
+    every seed of a campaign case and both safety laws: the last results are kept, keyed by the
+    arrays' bytes (:func:`_slepian_cached`).
+    """
+    return _slepian_cached(np.ascontiguousarray(f, float), np.ascontiguousarray(S, float), np.ascontiguousarray(t, float))
+
+
+def _trig_sums(t, w, U):
+    """``C[i, k] = sum_f U[i, f] cos(w_f t_k)`` and ``S[i, k]`` with ``sin``, for t on a uniform grid from 0.
+
+    ``t_k = (B a + b) dt`` is split so that ``cos(w t_k) = cos(w B a dt) cos(w b dt) - sin sin`` (and
+    sin likewise): the sums become matrix products of four small tables, (na + B) nf sines and cosines
+    instead of 2 nt nf (2001 x 8000 on `verify run`'s grid: 0.45 -> 0.03 s per wheel, measured; the
+    products of correctly rounded factors differ from the direct tables by a few ulp). Other grids:
+    the direct tables.
+
+    Parameters
+    ----------
+    t : ndarray, shape (nt,)
+        Times [s].
+    w : ndarray, shape (nf,)
+        Angular frequencies [rad/s].
+    U : ndarray, shape (nu, nf)
+        Weights.
+
+    Returns
+    -------
+    C, S : ndarray, shape (nu, nt)
+    """
+    nt = t.size
+    dt = t[1] - t[0] if nt > 1 else 0.0
+    uniform = nt > 2 and t[0] == 0.0 and np.allclose(t, np.arange(nt) * dt, rtol=1e-13, atol=0.0)
+    if not uniform:
+        wt = np.outer(t, w)
+        return U @ np.cos(wt).T, U @ np.sin(wt).T
+    B = int(math.ceil(math.sqrt(nt)))
+    na = -(-nt // B)
+    arg_a = np.outer(np.arange(na) * (B * dt), w)  # (na, nf)
+    arg_b = np.outer(np.arange(B) * dt, w)  # (B, nf)
+    ca, sa, cb, sb = np.cos(arg_a), np.sin(arg_a), np.cos(arg_b), np.sin(arg_b)
+    nu = U.shape[0]
+    Uc = (U[:, None, :] * ca[None, :, :]).reshape(nu * na, -1)  # (nu na, nf)
+    Us = (U[:, None, :] * sa[None, :, :]).reshape(nu * na, -1)
+    C = (Uc @ cb.T - Us @ sb.T).reshape(nu, na * B)[:, :nt]
+    S = (Us @ cb.T + Uc @ sb.T).reshape(nu, na * B)[:, :nt]
+    return C, S
+
+
+_SLEPIAN_CACHE: "dict[bytes, tuple]" = {}
+_SLEPIAN_CACHE_SIZE = 16
+
+
+def _slepian_cached(f, S, t):
+    import hashlib
+
+    key = hashlib.blake2b(b"".join(a.tobytes() for a in (f, S, t)) + repr((f.size, S.size, t.size)).encode(),
+                          digest_size=20).digest()
+    hit = _SLEPIAN_CACHE.get(key)
+    if hit is not None:
+        return hit
     w = 2 * np.pi * f
+    q = np.zeros_like(f)  # trapezoid weights in f
+    if f.size > 1:
+        df = np.diff(f)
+        q[:-1] += 0.5 * df
+        q[1:] += 0.5 * df
     lam0, lam2 = np.trapezoid(S, f), np.trapezoid(w * w * S, f)
-    wt = np.outer(t, w)
-    c, sn = np.cos(wt), np.sin(wt)
-    R = np.trapezoid(S * c, f, axis=1)
-    R1 = -np.trapezoid(w * S * sn, f, axis=1)
-    R2 = -np.trapezoid(w * w * S * c, f, axis=1)
-    return (1 - R / lam0, R1 / lam2), (-R1 / lam0, R2 / lam2)
+    U = np.stack([q * S, q * (w * w * S), q * (w * S)])  # weights of R, -R'', -R'
+    C, Sn = _trig_sums(t, w, U)
+    R, R2, R1 = C[0], -C[1], -Sn[2]
+    out = ((1 - R / lam0, R1 / lam2), (-R1 / lam0, R2 / lam2))
+    for pair in out:  # shared through the cache: read-only
+        for a in pair:
+            a.setflags(write=False)
+    if len(_SLEPIAN_CACHE) >= _SLEPIAN_CACHE_SIZE:
+        _SLEPIAN_CACHE.pop(next(iter(_SLEPIAN_CACHE)))
+    _SLEPIAN_CACHE[key] = out
+    return out
 
 
 def track_oscillator(track, f=None) -> Oscillator:

@@ -462,6 +462,38 @@ def test_slepian_force_starts_at_the_crossing_with_its_slope():
     assert F[1:] == pytest.approx(par[1:], rel=1e-3)
 
 
+@pytest.mark.parametrize("nt", [2001, 7, 3])
+def test_slepian_history_by_split_angles_equals_the_direct_sums(nt):
+    """The Slepian history's cosine/sine sums on a uniform time grid (``_trig_sums`` by the angle
+    split ``t = (B a + b) dt``) equal the direct tables (numpy's cos/sin of ``w t``, summed with the
+    same weights) to round-off: the arguments reach w t ~ 6e3 rad here, whose cosine is only known to
+    ~1e-12 (the argument's ulp), so 1e-11 of the weights' absolute sum; a non-uniform grid takes the
+    direct path. The parts come from a cache keyed by the inputs' bytes: a second call returns the same
+    read-only arrays, and another grid another result."""
+    from freqsolver.contact import _slepian_parts, _trig_sums
+
+    rng = np.random.default_rng(3)
+    f = np.sort(rng.uniform(0.1, 1000.0, 900))
+    w = 2 * np.pi * f
+    U = rng.normal(size=(3, f.size))
+    t = np.linspace(0.0, 1.0, nt)
+    C, Sn = _trig_sums(t, w, U)
+    wt = np.outer(t, w)
+    scale = np.abs(U).sum(1)[:, None]
+    assert np.all(np.abs(C - U @ np.cos(wt).T) <= 1e-11 * scale)
+    assert np.all(np.abs(Sn - U @ np.sin(wt).T) <= 1e-11 * scale)
+    t2 = t ** 2  # not uniform: the direct tables
+    C2, S2 = _trig_sums(t2, w, U)
+    assert np.array_equal(C2, U @ np.cos(np.outer(t2, w)).T) and np.array_equal(S2, U @ np.sin(np.outer(t2, w)).T)
+    S = 1e7 / (1 + (f / 30) ** 4)
+    a = _slepian_parts(f, S, t)
+    b = _slepian_parts(f.copy(), S.copy(), t.copy())
+    assert all(x is y for pa, pb in zip(a, b) for x, y in zip(pa, pb))
+    assert not a[0][0].flags.writeable
+    c = _slepian_parts(f, S, t * 1.5)
+    assert not np.array_equal(c[0][0], a[0][0])
+
+
 def test_contact_names_exported_from_the_package():
     import freqsolver
     from freqsolver import contact
