@@ -456,10 +456,26 @@ class LinearTwin:
                          ubuf[:, :nb].copy())
             state["j"] = 0
 
-        def record(k):
+        views: list = []  # Exudyn's own state vectors, taken at the first step (the solver has allocated them)
+
+        def record(k, inside=True):
             """The state now is step k's: store it (the inputs of step k are in the current block)."""
             j = state["j"]
-            if contiguous:
+            if inside:
+                # read through views on Exudyn's state vectors (systemData.GetODE2Coordinates(copy=False)): the same
+                # numbers as GetNodeOutput, without its three calls per logged step (~10 % of a fixed run)
+                if not views:
+                    sd, off = mbs.systemData, mbs.GetNodeODE2Index(obs_node)
+                    take = slice(off, off + no) if contiguous else pos + off
+                    views.extend(v[take] if contiguous else v for v in (
+                        sd.GetODE2Coordinates(copy=False), sd.GetODE2Coordinates_t(copy=False),
+                        sd.GetODE2Coordinates_tt(copy=False)))
+                    views.append(slice(None) if contiguous else take)
+                sel = views[3]
+                buf[0, :, j] = views[0][sel]
+                buf[1, :, j] = views[1][sel]
+                buf[2, :, j] = views[2][sel]
+            elif contiguous:
                 buf[0, :, j] = get_out(obs_node, OVq)[:no]
                 buf[1, :, j] = get_out(obs_node, OVv)[:no]
                 buf[2, :, j] = get_out(obs_node, OVa)[:no]
@@ -498,7 +514,7 @@ class LinearTwin:
         # allocations in a 20 s run and printed its per-step-allocation warning (measured), which only alarms
         (_solve_quietly if quiet else _solve)(mbs, s, n_steps, pre, None, reuse_pattern=False, no_gc=True)
         if n_steps >= record_from and not (n_steps - record_from) % record_every:
-            record(n_steps)  # the last step has no next pre-step
+            record(n_steps, inside=False)  # the last step has no next pre-step (and the solver has ended)
         flush()
 
     # -- run -----------------------------------------------------------------
@@ -870,10 +886,8 @@ class MovingContactTwin:
                 rows_now[:] = [idx_now.tolist(), d_now.tolist(), r_now.tolist()]
             return True
 
-        OV = exu.OutputVariableType
-        OVq, OVv, OVa = OV.Coordinates, OV.Coordinates_t, OV.Coordinates_tt
         nv, nr = self._nodes[0], self._nodes[1]
-        get_out = mbs.GetNodeOutput
+        views: list = []  # taken at the first recorded step (the solver has allocated the vectors)
 
         def flush():
             nb = state["j"]
@@ -906,13 +920,20 @@ class MovingContactTwin:
                 return True
             j = state["j"]
             i = k - state["u0"]  # this step's row of the current input block (the pre-step fetched it)
-            bufv[0, :, j] = get_out(nv, OVq)
-            bufv[1, :, j] = get_out(nv, OVv)
-            bufv[2, :, j] = get_out(nv, OVa)
-            loc = state["loc"][i]
-            bufq[0, j] = get_out(nr, OVq)[loc]
-            bufq[1, j] = get_out(nr, OVv)[loc]
-            bufq[2, j] = get_out(nr, OVa)[loc]
+            if not views:  # Exudyn's own state vectors (the same numbers as GetNodeOutput, without 6 calls a step)
+                sd = mbs.systemData
+                views.extend((sd.GetODE2Coordinates(copy=False), sd.GetODE2Coordinates_t(copy=False),
+                              sd.GetODE2Coordinates_tt(copy=False)))
+                off_v, off_r = mbs.GetNodeODE2Index(nv), mbs.GetNodeODE2Index(nr)
+                views.extend((slice(off_v, off_v + 10), off_r))
+            q, qt, qtt, veh, off_r = views
+            bufv[0, :, j] = q[veh]
+            bufv[1, :, j] = qt[veh]
+            bufv[2, :, j] = qtt[veh]
+            loc = state["loc"][i] + off_r
+            bufq[0, j] = q[loc]
+            bufq[1, j] = qt[loc]
+            bufq[2, j] = qtt[loc]
             bufu[:, j] = state["u"][:, i]
             kbuf[j] = k
             state["j"] = j + 1
