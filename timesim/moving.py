@@ -118,6 +118,11 @@ class MovingModel:
 
         One row of :meth:`contact_steps`.
 
+        Parameters
+        ----------
+        t : float
+            Time [s]; wheel j is at ``X_j(0) + v t`` on the ring.
+
         Returns
         -------
         dofs : ndarray of int, shape (4, 4)
