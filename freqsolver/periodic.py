@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -242,17 +243,29 @@ class PeriodicTrack:
         self._span_cache: dict = {}
         self._stretch_cache: dict = {}
         self._squares: dict = {}
+
+    # the cell's transfer matrix and waves are computed on first use: the compiled solve
+    # (freqsolver.compiled) uses the layout and checks of this class but computes them itself
+    @cached_property
+    def _waves(self) -> dict:
         cell = self.span(self.l).copy()
         cell[0, 0] += self.k_sup
-        self.K_cell = cell
-        self.S = transfer_matrix(cell)
-        nu, mu = wave_eigenvalues(self.S)
-        self.mu_decay = mu
-        self.K_right = _invariant_graph(self.S, nu, -1.0)  # f = K_right q, decaying in +x
-        self.K_left = _invariant_graph(self.S, mu, +1.0)  # f = K_left q, decaying in -x
-        S11, S12, S22 = self.S[:2, :2], self.S[:2, 2:], self.S[2:, 2:]
-        self.A_right = S11 - mm(S12, self.K_right)  # q_{k+1} = A_right q_k on right-decaying waves
-        self.A_left_inv = T(S22) - mm(T(S12), self.K_left)  # q_{k-1} = A_left_inv q_k on left-decaying waves
+        S = transfer_matrix(cell)
+        nu, mu = wave_eigenvalues(S)
+        K_right = _invariant_graph(S, nu, -1.0)  # f = K_right q, decaying in +x
+        K_left = _invariant_graph(S, mu, +1.0)  # f = K_left q, decaying in -x
+        S11, S12, S22 = S[:2, :2], S[:2, 2:], S[2:, 2:]
+        return {"K_cell": cell, "S": S, "mu_decay": mu, "K_right": K_right, "K_left": K_left,
+                "A_right": S11 - mm(S12, K_right),  # q_{k+1} = A_right q_k on right-decaying waves
+                "A_left_inv": T(S22) - mm(T(S12), K_left)}  # q_{k-1} = A_left_inv q_k on left-decaying waves
+
+    K_cell = property(lambda self: self._waves["K_cell"], doc="Cell dynamic stiffness, shape (4, 4, nf).")
+    S = property(lambda self: self._waves["S"], doc="Cell transfer matrix, shape (4, 4, nf).")
+    mu_decay = property(lambda self: self._waves["mu_decay"], doc="Decaying wave eigenvalues, shape (2, nf).")
+    K_right = property(lambda self: self._waves["K_right"], doc="Semi-infinite stiffness to the right, (2, 2, nf).")
+    K_left = property(lambda self: self._waves["K_left"], doc="Semi-infinite stiffness to the left, (2, 2, nf).")
+    A_right = property(lambda self: self._waves["A_right"], doc="Right-decaying wave map, (2, 2, nf).")
+    A_left_inv = property(lambda self: self._waves["A_left_inv"], doc="Left-decaying wave map, (2, 2, nf).")
 
     # -- element pieces (non-dimensional) ---------------------------------
     def _scale(self, K: np.ndarray) -> np.ndarray:
@@ -443,37 +456,64 @@ class PeriodicTrack:
         links = [pos[k + 1] - pos[k] for k in range(len(pos) - 1)]
         return pos, links, reads
 
-    def _solve_chain(self, bay: np.ndarray, xi: np.ndarray):
-        nf = self.nf
+    def chain_layout(self, bay: np.ndarray, xi: np.ndarray):
+        """The loaded chain's structure (frequency-independent), shared by the numpy and compiled solves.
+
+        Parameters
+        ----------
+        bay, xi : ndarray, shape (nw,)
+            From :func:`wheel_layout` [-, m].
+
+        Returns
+        -------
+        links : list
+            Link i joins nodes i and i+1: ``("span", L)`` [m], ``("element",)`` or ``("stretch", n)``.
+        support : list of bool
+            Per node: a sleeper's support acts there (the first node of a loaded bay).
+        reads : list
+            Per wheel, ``[(node, weights over (w, theta)), ...]`` (non-dimensional).
+        sleeper_node : list of int
+            Per wheel, the node of the sleeper at the lower-x end of its bay.
+        """
         order = np.argsort(bay * self.l + xi, kind="stable")
-        D: list = []  # diagonal blocks
-        U: list = []  # coupling to the next node
+        links: list = []
+        support: list = [False]
         reads: list = [None] * len(bay)
         sleeper_node: list = [None] * len(bay)
-        zero = np.zeros((2, 2, nf), dtype=complex)
-
-        def add_link(Kl: np.ndarray) -> None:
-            D[-1] = D[-1] + Kl[:2, :2]
-            U.append(Kl[:2, 2:])
-            D.append(Kl[2:, 2:].copy())
-
         bays = sorted(set(int(b) for b in bay))
-        D.append(self.K_left.copy())
         for ib, b in enumerate(bays):
             members = [j for j in order if bay[j] == b]
-            start = len(D) - 1
-            D[start] = D[start].copy()
-            D[start][0, 0] = D[start][0, 0] + self.k_sup
-            pos, links, rd = self._bay_nodes([float(xi[j]) for j in members])
-            for link in links:
-                add_link(self.element() if link == "element" else self.span(link * self.l))
+            start = len(support) - 1
+            support[start] = True
+            pos, lks, rd = self._bay_nodes([float(xi[j]) for j in members])
+            for link in lks:
+                links.append(("element",) if link == "element" else ("span", link * self.l))
+                support.append(False)
             for j, r in zip(members, rd):
                 reads[j] = [(start + node, wgt) for node, wgt in r]
                 sleeper_node[j] = start
             if ib + 1 < len(bays):
                 gap = bays[ib + 1] - (b + 1)
                 if gap > 0:
-                    add_link(self.stretch(gap))
+                    links.append(("stretch", gap))
+                    support.append(False)
+        return links, support, reads, sleeper_node
+
+    def _solve_chain(self, bay: np.ndarray, xi: np.ndarray):
+        nf = self.nf
+        links, support, reads, sleeper_node = self.chain_layout(bay, xi)
+        # diagonal blocks and the coupling to the next node, in the order the links were met
+        D: list = [self.K_left.copy()]
+        U: list = []
+        for i, link in enumerate(links):
+            if support[i]:
+                D[i] = D[i].copy()
+                D[i][0, 0] = D[i][0, 0] + self.k_sup
+            Kl = (self.element() if link[0] == "element" else self.span(link[1]) if link[0] == "span"
+                  else self.stretch(link[1]))
+            D[-1] = D[-1] + Kl[:2, :2]
+            U.append(Kl[:2, 2:])
+            D.append(Kl[2:, 2:].copy())
         D[-1] = D[-1] + self.K_right
         N = len(D)
         nw = len(bay)

@@ -17,7 +17,7 @@ from .result import RandomResponse
 from .spectra import spectrum_from_params, temporal_psd
 from .vehicle import vehicle_model
 
-__all__ = ["solve", "TrackCache", "default_frequencies", "check_speed", "check_frequencies", "wheel_positions",
+__all__ = ["solve", "TrackCache", "track_response", "default_frequencies", "check_speed", "check_frequencies", "wheel_positions",
            "check_contact"]
 
 
@@ -49,7 +49,7 @@ class TrackCache:
         coupling : str
         """
         key = (track, omega.tobytes(), np.asarray(X, float).tobytes(), coupling)
-        return self.memo(key, lambda: PeriodicTrack(track, omega).response(X, coupling=coupling))
+        return self.memo(key, lambda: track_response(track, omega, X, coupling))
 
     def memo(self, key, compute):
         """The value stored under ``key``, computed once by ``compute()`` (e.g. moving-frame receptances).
@@ -66,6 +66,30 @@ class TrackCache:
             self.misses += 1
             self._store[key] = compute()
         return self._store[key]
+
+
+def track_response(track, omega, X, coupling: str = "coupled"):
+    """The rail receptances at the wheels: compiled (:mod:`freqsolver.compiled`) unless ``RAILVIB_NUMBA=0``.
+
+    Parameters
+    ----------
+    track : TrackParams
+    omega : ndarray, shape (nf,)
+        [rad/s].
+    X : ndarray, shape (nw,)
+        Wheel positions along the track [m].
+    coupling : {"coupled", "independent"}
+
+    Returns
+    -------
+    TrackResponse
+        As :meth:`freqsolver.periodic.PeriodicTrack.response` (the numpy reference), equal to round-off.
+    """
+    from . import compiled  # numba's import (~0.2 s) only where a stationary solve runs
+
+    if compiled.enabled():
+        return compiled.track_response(track, omega, X, coupling)
+    return PeriodicTrack(track, omega).response(X, coupling=coupling)
 
 
 def default_frequencies(fmin: float = 0.2, fmax: float = 100.0, n: int = 2000) -> np.ndarray:
@@ -336,11 +360,21 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
     if track_cache is not None:
         tr = track_cache.response(system.track, omega, X, coupling)
     else:
-        tr = PeriodicTrack(system.track, omega).response(X, coupling=coupling)
+        tr = track_response(system.track, omega, X, coupling)
     x = np.asarray(veh.wheel_x)
     r = np.exp(-1j * omega[None, :] * x[:, None] / v)  # (nw, nf)
-    pattern = (veh.K != 0) | (veh.C != 0) | (veh.M != 0)  # structural zeros of the vehicle's dynamic stiffness
-    D_v = veh.dynamic_stiffness(omega)
+    from . import compiled
+
+    if compiled.enabled():
+        def pem(C_c):
+            return compiled.pem_solve_compiled(veh, omega, C_c, r)
+    else:
+        pattern = (veh.K != 0) | (veh.C != 0) | (veh.M != 0)  # structural zeros of the vehicle's dynamic stiffness
+        D_v = veh.dynamic_stiffness(omega)
+
+        def pem(C_c):
+            q, fc = pem_solve(D_v, veh.wheel_dofs, C_c, r[:, None, :], pattern=pattern)
+            return q[:, 0], fc[:, 0]
 
     def evaluate(k):
         """The response for contact stiffnesses ``k`` [N/m] (None: ``kh``); the track response is reused."""
@@ -348,8 +382,7 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
             C_c = tr.R + np.eye(nw)[:, :, None] / system.kh
         else:
             C_c = tr.R + np.eye(nw)[:, :, None] / np.asarray(k, float)[:, None, None]
-        q, fc = pem_solve(D_v, veh.wheel_dofs, C_c, r[:, None, :], pattern=pattern)
-        q, fc = q[:, 0], fc[:, 0]
+        q, fc = pem(C_c)
         rail = -np.einsum("jkf,kf->jf", tr.R, fc)
         w_seat = -np.einsum("jkf,kf->jf", tr.R_sleeper_node, fc)
         H = np.concatenate([q, rail, tr.t_sleeper * w_seat, tr.t_ballast * w_seat, r, fc], axis=0)
