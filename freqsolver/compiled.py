@@ -48,7 +48,7 @@ def enabled() -> bool:
 
 
 if _HAVE_NUMBA:
-    _jit = njit(cache=True, nogil=True)
+    _jit = njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 else:  # pragma: no cover
     def _jit(fn):
         return fn
@@ -85,46 +85,61 @@ def _mm2(A, ia, B, ib, out, io):
 @_jit
 def _big_root(lam):
     s = np.sqrt(lam * lam - 4.0 + 0j)
-    a, b = (lam + s) / 2, (lam - s) / 2
+    a, b = (lam + s) * 0.5, (lam - s) * 0.5  # halving is exact: as numpy's / 2
     return a if abs(a) >= abs(b) else b
 
 
+_NK = 64  # series terms tabled; x <= 8 (the span's limit) converges within 20
+
+
+def _krylov_reciprocals() -> np.ndarray:
+    """``1 / ((n0-3)(n0-2)(n0-1) n0)`` with ``n0 = 4k + s``, shape (4, _NK): the series' divisions as products."""
+    k = np.arange(1, _NK + 1, dtype=float)[None, :]
+    n0 = 4.0 * k + np.arange(4.0)[:, None]
+    return 1.0 / ((n0 - 3) * (n0 - 2) * (n0 - 1) * n0)
+
+
+_KRYLOV_INV = _krylov_reciprocals()
+
+
 @_jit
-def _krylov(x, tol=1e-17):
-    """S, T, U, V of real x >= 0 by their all-positive series (as :func:`freqsolver.rail._krylov`)."""
+def _krylov(x, inv, tol=1e-17):
+    """S, T, U, V of real x >= 0 by their all-positive series (as :func:`freqsolver.rail._krylov`).
+
+    ``inv``: :func:`_krylov_reciprocals` (a multiplication instead of a division per term: the
+    divisions were most of the spans' cost, 0.87 ms of 2000 f).
+    """
     x4 = x**4
     t0, t1, t2, t3 = 1.0, x, x**2 / 2.0, x**3 / 6.0
     a0, a1, a2, a3 = t0, t1, t2, t3
-    k = 0
-    while True:
-        k += 1
-        n = 4.0 * k
-        t0 = t0 * x4 / ((n - 3) * (n - 2) * (n - 1) * n)
-        t1 = t1 * x4 / ((n - 2) * (n - 1) * n * (n + 1))
-        t2 = t2 * x4 / ((n - 1) * n * (n + 1) * (n + 2))
-        t3 = t3 * x4 / (n * (n + 1) * (n + 2) * (n + 3))
+    for k in range(_NK):
+        t0 = t0 * x4 * inv[0, k]
+        t1 = t1 * x4 * inv[1, k]
+        t2 = t2 * x4 * inv[2, k]
+        t3 = t3 * x4 * inv[3, k]
         a0 += t0
         a1 += t1
         a2 += t2
         a3 += t3
         if t0 <= tol * a0 and t1 <= tol * a1 and t2 <= tol * a2 and t3 <= tol * a3:
-            return a0, a1, a2, a3
+            break
+    return a0, a1, a2, a3
 
 
 @_jit
-def _span_exact(EI, m, L, beta, w, Kst, Mst, fac, out, s):
+def _span_exact(EI, m, L, beta, w, Kst, Mst, fac, inv, out, s):
     """Non-dimensional exact span stiffness at one frequency (:func:`~freqsolver.rail.span_stiffness_exact`
-    then :meth:`~freqsolver.periodic.PeriodicTrack._scale`)."""
+    then :meth:`~freqsolver.periodic.PeriodicTrack._scale`); divisions as products by reciprocals."""
     x = beta * L
     if x < 1e-3:  # static Hermite matrix where the series' ratios are 0/0 (as the reference)
         for i in range(4):
             for j in range(4):
                 out[s, i, j] = (Kst[s, i, j] - (w * w) * Mst[s, i, j]) * fac[i, j]
         return
-    S, T, U, V = _krylov(x)
-    det = U * U - T * V
-    A2, nA2, A1, nA1 = EI * x * x, -EI * x * x, EI * x, -EI * x
-    L2, L3 = L * L, L * L * L
+    S, T, U, V = _krylov(x, inv)
+    idet = 1.0 / (U * U - T * V)
+    iL2, iL3 = 1.0 / (L * L), 1.0 / (L * L * L)
+    A2, nA2, A1, nA1 = EI * x * x * iL3, -EI * x * x * iL3, EI * x * iL2, -EI * x * iL2
     for col in range(4):
         if col == 0:
             r0, r1, ca, ea = -(S * x), -(V * x), U * x, T * x
@@ -134,14 +149,14 @@ def _span_exact(EI, m, L, beta, w, Kst, Mst, fac, out, s):
             r0, r1, ca, ea = x, 0.0, 0.0, 0.0
         else:
             r0, r1, ca, ea = 0.0, L, 0.0, 0.0
-        c0x = (U * r0 - V * r1) / det
-        e0x = ((-T) * r0 + U * r1) / det
+        c0x = (U * r0 - V * r1) * idet
+        e0x = ((-T) * r0 + U * r1) * idet
         cLx = ca + S * c0x + T * e0x
         eLx = ea + V * c0x + S * e0x
-        out[s, 0, col] = (A2 * e0x / L3) * fac[0, col]
-        out[s, 1, col] = (nA1 * c0x / L2) * fac[1, col]
-        out[s, 2, col] = (nA2 * eLx / L3) * fac[2, col]
-        out[s, 3, col] = (A1 * cLx / L2) * fac[3, col]
+        out[s, 0, col] = (A2 * e0x) * fac[0, col]
+        out[s, 1, col] = (nA1 * c0x) * fac[1, col]
+        out[s, 2, col] = (nA2 * eLx) * fac[2, col]
+        out[s, 3, col] = (A1 * cLx) * fac[3, col]
 
 
 @_jit
@@ -179,7 +194,7 @@ def _invariant_graph(S, r1, r2, sign, Y, P, ip):
 
 
 @_jit
-def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, table, use_table, link, support, gaps, rhs0,
+def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_table, link, support, gaps, rhs0,
                   read_node, read_w, sleeper_node, k_scale, R, Rs):
     """Receptances ``R``, ``Rs`` (nw, nw, nf) [m/N] of the loaded periodic track, one frequency at a time.
 
@@ -220,7 +235,7 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, table, use_table, 
                     for j in range(4):
                         sp[s, i, j] = table[s, i, j, f]
             else:
-                _span_exact(EI, m, lengths[s], beta, w, Kst, Mst, fac, sp, s)
+                _span_exact(EI, m, lengths[s], beta, w, Kst, Mst, fac, kinv, sp, s)
         # cell transfer matrix (transfer_matrix): X = Kab^-1 [Kaa, I]
         for i in range(2):
             for j in range(2):
@@ -242,7 +257,7 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, table, use_table, 
             for j in range(i + 1, 4):
                 c2 = c2 + S[i, i] * S[j, j] - S[i, j] * S[j, i]
         sq = np.sqrt(c1 * c1 - 4.0 * (c2 - 2.0) + 0j)
-        la = (c1 + sq) / 2 if abs(c1 + sq) >= abs(c1 - sq) else (c1 - sq) / 2
+        la = (c1 + sq) * 0.5 if abs(c1 + sq) >= abs(c1 - sq) else (c1 - sq) * 0.5
         lb = (c2 - 2.0) / la
         nu0, nu1 = _big_root(la), _big_root(lb)
         _invariant_graph(S, nu0, nu1, -1.0, Y, K2, 0)
@@ -306,37 +321,46 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, table, use_table, 
                     else:
                         v = v + K2[0, r, q]
                     Dn[i, r, q] = v
-        # block Thomas elimination (block_tridiag_solve) with U_i the leaving link's off-diagonal block
+        # block Thomas elimination (block_tridiag_solve) with U_i the leaving link's off-diagonal block;
+        # the blocks in scalars: the loops over array slots cost 2.2 of the chain's 4.5 ms (2000 f)
+        u00 = u01 = u10 = u11 = 0j
         for i in range(N):
-            if i > 0:
-                lk = link[i - 1]
-                for r in range(2):
-                    for col in range(2 + nw):
-                        u0 = sp[lk, 0, 2 + r] if lk >= 0 else st[-lk - 1, 0, 2 + r]
-                        u1 = sp[lk, 1, 2 + r] if lk >= 0 else st[-lk - 1, 1, 2 + r]
-                        p = u0 * CD[i - 1, 0, col] + u1 * CD[i - 1, 1, col]
-                        if col < 2:
-                            Dn[i, r, col] = Dn[i, r, col] - p
-                        else:
-                            B[r, col] = rhs0[i, r, col - 2] - p
-            else:
-                for r in range(2):
-                    for col in range(nw):
-                        B[r, 2 + col] = rhs0[0, r, col]
-            for r in range(2):
-                for q in range(2):
-                    if i < N - 1:
-                        B[r, q] = sp[link[i], r, 2 + q] if link[i] >= 0 else st[-link[i] - 1, r, 2 + q]
-                    else:
-                        B[r, q] = 0.0
-            _solve2_into(Dn[i, 0, 0], Dn[i, 0, 1], Dn[i, 1, 0], Dn[i, 1, 1], B, CD, i, 2 + nw)
-        for r in range(2):
-            for col in range(nw):
-                Xn[N - 1, r, col] = CD[N - 1, r, 2 + col]
-        for i in range(N - 2, -1, -1):
-            for r in range(2):
+            d00, d01, d10, d11 = Dn[i, 0, 0], Dn[i, 0, 1], Dn[i, 1, 0], Dn[i, 1, 1]
+            if i > 0:  # piv = D_i - U^T C_{i-1}, b = rhs_i - U^T d_{i-1} (U of the arriving link)
+                c0, c1 = CD[i - 1, 0, 0], CD[i - 1, 1, 0]
+                d00 = d00 - (u00 * c0 + u10 * c1)
+                d10 = d10 - (u01 * c0 + u11 * c1)
+                c0, c1 = CD[i - 1, 0, 1], CD[i - 1, 1, 1]
+                d01 = d01 - (u00 * c0 + u10 * c1)
+                d11 = d11 - (u01 * c0 + u11 * c1)
                 for col in range(nw):
-                    Xn[i, r, col] = CD[i, r, 2 + col] - (CD[i, r, 0] * Xn[i + 1, 0, col] + CD[i, r, 1] * Xn[i + 1, 1, col])
+                    c0, c1 = CD[i - 1, 0, 2 + col], CD[i - 1, 1, 2 + col]
+                    B[0, 2 + col] = rhs0[i, 0, col] - (u00 * c0 + u10 * c1)
+                    B[1, 2 + col] = rhs0[i, 1, col] - (u01 * c0 + u11 * c1)
+            else:
+                for col in range(nw):
+                    B[0, 2 + col] = rhs0[0, 0, col]
+                    B[1, 2 + col] = rhs0[0, 1, col]
+            if i < N - 1:
+                lk = link[i]
+                if lk >= 0:
+                    u00, u01, u10, u11 = sp[lk, 0, 2], sp[lk, 0, 3], sp[lk, 1, 2], sp[lk, 1, 3]
+                else:
+                    lk = -lk - 1
+                    u00, u01, u10, u11 = st[lk, 0, 2], st[lk, 0, 3], st[lk, 1, 2], st[lk, 1, 3]
+            else:
+                u00 = u01 = u10 = u11 = 0j
+            B[0, 0], B[0, 1], B[1, 0], B[1, 1] = u00, u01, u10, u11
+            _solve2_into(d00, d01, d10, d11, B, CD, i, 2 + nw)
+        for col in range(nw):
+            Xn[N - 1, 0, col] = CD[N - 1, 0, 2 + col]
+            Xn[N - 1, 1, col] = CD[N - 1, 1, 2 + col]
+        for i in range(N - 2, -1, -1):
+            c00, c01, c10, c11 = CD[i, 0, 0], CD[i, 0, 1], CD[i, 1, 0], CD[i, 1, 1]
+            for col in range(nw):
+                x0, x1 = Xn[i + 1, 0, col], Xn[i + 1, 1, col]
+                Xn[i, 0, col] = CD[i, 0, 2 + col] - (c00 * x0 + c01 * x1)
+                Xn[i, 1, col] = CD[i, 1, 2 + col] - (c10 * x0 + c11 * x1)
         for j in range(nw):
             for col in range(nw):
                 acc = 0j
@@ -413,7 +437,7 @@ def track_response(track, omega, X, coupling: str = "coupled") -> TrackResponse:
                 read_w[j, t] = wgt
         Rg = np.zeros((ng, ng, omega.size), dtype=complex)
         Rsg = np.zeros((ng, ng, omega.size), dtype=complex)
-        _chain_kernel(omega, ksup, float(r.EI), float(r.m), lengths, Kst, Mst, fac, table, not exact,
+        _chain_kernel(omega, ksup, float(r.EI), float(r.m), lengths, Kst, Mst, fac, _KRYLOV_INV, table, not exact,
                       np.array(code, dtype=np.int64), np.array(support, dtype=np.bool_),
                       np.array(gaps, dtype=np.int64), rhs0, read_node, read_w,
                       np.array(sleeper_node, dtype=np.int64), float(pt.k_scale), Rg, Rsg)
@@ -427,22 +451,28 @@ def track_response(track, omega, X, coupling: str = "coupled") -> TrackResponse:
 
 @_jit
 def _solve_pivot(M, n, ncol, X):
-    """Solve ``M[:, :n] X = M[:, n:n+ncol]`` in place by partial pivoting (as :func:`~freqsolver.linalg.solve_small`)."""
+    """Solve ``M[:, :n] X = M[:, n:n+ncol]`` in place by partial pivoting (the rule of
+    :func:`~freqsolver.linalg.solve_small`: the largest modulus, the first of equals).
+
+    The modulus is compared squared and each pivot is inverted once (one division per row,
+    not per entry): hypot and the complex divisions were ~60 % of the PEM's 2.4 ms (2000 f).
+    """
     for k in range(n - 1):
-        p, best = k, abs(M[k, k])
+        p, best = k, M[k, k].real ** 2 + M[k, k].imag ** 2
         for i in range(k + 1, n):
-            a = abs(M[i, k])
+            a = M[i, k].real ** 2 + M[i, k].imag ** 2
             if a > best:
                 p, best = i, a
         if p != k:
             for j in range(n + ncol):
                 M[k, j], M[p, j] = M[p, j], M[k, j]
-        piv = M[k, k]
+        ipiv = 1.0 / M[k, k]
         for i in range(k + 1, n):
-            fac = M[i, k] / piv
+            fac = M[i, k] * ipiv
             for j in range(k, n + ncol):
                 M[i, j] = M[i, j] - fac * M[k, j]
     for k in range(n - 1, -1, -1):
+        idg = 1.0 / M[k, k]
         for c in range(ncol):
             rhs = M[k, n + c]
             if k < n - 1:
@@ -450,13 +480,22 @@ def _solve_pivot(M, n, ncol, X):
                 for j in range(k + 2, n):
                     acc += M[k, j] * X[j, c]
                 rhs = rhs - acc
-            X[k, c] = rhs / M[k, k]
+            X[k, c] = rhs * idg
 
 
 @_jit
-def _pem_kernel(K, C, M, P, w_idx, b_idx, omega, C_c, r, q, fc):
+def _pem_kernel(ent, Kv, Cv, Mv, w_idx, b_idx, cptr, crow, bptr, bcol, fwp, fwk, fbp, fbk, omega, C_c, r, q, fc):
+    """:func:`~freqsolver.pem.pem_solve` per frequency, one load case.
+
+    The structural non-zeros come as lists (a wheelset couples only to its own bogie): ``ent``
+    (nnz, 2) with the values ``Kv``, ``Cv``, ``Mv`` of ``D``; per column j of ``[D_ww | D_wb]``
+    the wheels ``crow[cptr[j]:cptr[j+1]]`` with a non-zero; per body row the wheels
+    ``bcol[bptr[i]:bptr[i+1]]``; per wheel row the wheels ``fwk[fwp..]`` and bodies ``fbk[fbp..]``.
+    The same sums in the same order as the reference's masked products (lists, not a test of
+    the pattern per term: the indirect tests were ~half of the kernel's 1.8 ms at 2000 f).
+    """
     nf = omega.size
-    n = K.shape[0]
+    n = q.shape[0]
     nw = w_idx.size
     nb = b_idx.size
     D = np.zeros((n, n), np.complex128)
@@ -468,22 +507,21 @@ def _pem_kernel(K, C, M, P, w_idx, b_idx, omega, C_c, r, q, fc):
     for f in range(nf):
         w = omega[f]
         w2 = w * w
-        for i in range(n):
-            for j in range(n):
-                if P[i, j]:
-                    D[i, j] = complex(K[i, j] - w2 * M[i, j], w * C[i, j])
+        for e in range(ent.shape[0]):
+            D[ent[e, 0], ent[e, 1]] = complex(Kv[e] - w2 * Mv[e], w * Cv[e])
         # (I + C_c D_ww) q_w = r - C_c D_wb q_b  ->  [A | -C_c D_wb | r]
-        for i in range(nw):
-            for j in range(nw + nb):
-                jj = w_idx[j] if j < nw else b_idx[j - nw]
+        for j in range(nw + nb):
+            jj = w_idx[j] if j < nw else b_idx[j - nw]
+            for i in range(nw):
                 acc = 0j
-                for k in range(nw):
-                    if P[w_idx[k], jj]:
-                        acc += C_c[i, k, f] * D[w_idx[k], jj]
+                for p in range(cptr[j], cptr[j + 1]):
+                    k = crow[p]
+                    acc += C_c[i, k, f] * D[w_idx[k], jj]
                 if j < nw:
                     Aw[i, j] = acc + 1.0 if i == j else acc
                 else:
                     Aw[i, j] = -acc
+        for i in range(nw):
             Aw[i, nw + nb] = r[i, f]
         _solve_pivot(Aw, nw, nb + 1, Xw)  # q_w = Gw q_b + qw0
         if nb:
@@ -492,11 +530,11 @@ def _pem_kernel(K, C, M, P, w_idx, b_idx, omega, C_c, r, q, fc):
                 bi = b_idx[i]
                 for j in range(nb + 1):
                     acc = 0j
-                    for k in range(nw):
-                        if P[bi, w_idx[k]]:
-                            acc += D[bi, w_idx[k]] * Xw[k, j]
+                    for p in range(bptr[i], bptr[i + 1]):
+                        k = bcol[p]
+                        acc += D[bi, w_idx[k]] * Xw[k, j]
                     if j < nb:
-                        Ab[i, j] = D[bi, b_idx[j]] + acc if P[bi, b_idx[j]] else acc
+                        Ab[i, j] = D[bi, b_idx[j]] + acc
                     else:
                         Ab[i, j] = -acc
             _solve_pivot(Ab, nb, 1, Xb)
@@ -514,16 +552,21 @@ def _pem_kernel(K, C, M, P, w_idx, b_idx, omega, C_c, r, q, fc):
         for i in range(nw):  # contact forces: the wheel rows D_ww q_w + D_wb q_b
             wi = w_idx[i]
             acc = 0j
-            for k in range(nw):
-                if P[wi, w_idx[k]]:
-                    acc += D[wi, w_idx[k]] * qw[k]
+            for p in range(fwp[i], fwp[i + 1]):
+                acc += D[wi, w_idx[fwk[p]]] * qw[fwk[p]]
             if nb:
                 acb = 0j
-                for k in range(nb):
-                    if P[wi, b_idx[k]]:
-                        acb += D[wi, b_idx[k]] * Xb[k, 0]
+                for p in range(fbp[i], fbp[i + 1]):
+                    acb += D[wi, b_idx[fbk[p]]] * Xb[fbk[p], 0]
                 acc = acc + acb
             fc[i, f] = acc
+
+
+def _lists(mask) -> tuple[np.ndarray, np.ndarray]:
+    """Compressed rows of a boolean matrix: ``ptr`` (rows + 1) and the column of each true entry."""
+    mask = np.asarray(mask, dtype=bool)
+    ptr = np.concatenate([[0], np.cumsum(mask.sum(axis=1))]).astype(np.int64)
+    return ptr, np.nonzero(mask)[1].astype(np.int64)
 
 
 def pem_solve_compiled(veh, omega, C_c, r) -> tuple[np.ndarray, np.ndarray]:
@@ -548,12 +591,19 @@ def pem_solve_compiled(veh, omega, C_c, r) -> tuple[np.ndarray, np.ndarray]:
     f : ndarray, shape (nw, nf)
         Contact forces [N], compression positive.
     """
-    K, C, M = (np.ascontiguousarray(a, dtype=float) for a in (veh.K, veh.C, veh.M))
+    K, C, M = (np.asarray(a, dtype=float) for a in (veh.K, veh.C, veh.M))
+    P = (K != 0) | (C != 0) | (M != 0)
     w = np.array(veh.wheel_dofs, dtype=np.int64)
     b = np.array([i for i in range(K.shape[0]) if i not in veh.wheel_dofs], dtype=np.int64)
+    ent = np.argwhere(P).astype(np.int64)
+    cptr, crow = _lists(P[np.ix_(w, np.concatenate([w, b]))].T)  # per column of [D_ww | D_wb]: its wheels
+    bptr, bcol = _lists(P[np.ix_(b, w)])
+    fwp, fwk = _lists(P[np.ix_(w, w)])
+    fbp, fbk = _lists(P[np.ix_(w, b)])
     nf = omega.size
     q = np.zeros((K.shape[0], nf), dtype=complex)
     fc = np.zeros((w.size, nf), dtype=complex)
-    _pem_kernel(K, C, M, (K != 0) | (C != 0) | (M != 0), w, b, np.ascontiguousarray(omega, dtype=float),
-                np.ascontiguousarray(C_c, dtype=complex), np.ascontiguousarray(r, dtype=complex), q, fc)
+    _pem_kernel(ent, K[P], C[P], M[P], w, b, cptr, crow, bptr, bcol, fwp, fwk, fbp, fbk,
+                np.ascontiguousarray(omega, dtype=float), np.ascontiguousarray(C_c, dtype=complex),
+                np.ascontiguousarray(r, dtype=complex), q, fc)
     return q, fc

@@ -503,7 +503,7 @@ class System:
         ModelInputError
             Unknown keys or invalid values.
         """
-        tree = copy.deepcopy(self.tree)
+        tree = _copy_tree(self.tree)
         _apply_overrides(tree, overrides)
         return system_from_tree(tree, source=self.source, base_dir=None)
 
@@ -674,6 +674,21 @@ def _apply_overrides(tree: dict, overrides: Mapping[str, Any]) -> None:
         node[parts[-1]] = value
 
 
+def _copy_tree(node: Any) -> Any:
+    """A copy of a parameter tree: its tables and lists new, its leaves (numbers, strings) shared.
+
+    What ``copy.deepcopy`` gives for such a tree, ~10x faster: a sweep sample's
+    ``with_overrides`` spent 0.6 ms of its ~3 ms in deepcopy (bench_sweep, 500 f).
+    """
+    if isinstance(node, dict):
+        return {k: _copy_tree(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_copy_tree(v) for v in node]
+    if node is None or isinstance(node, (str, int, float, bool)):
+        return node
+    return copy.deepcopy(node)
+
+
 def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
     flat: dict[str, Any] = {}
     for key, val in tree.items():
@@ -728,7 +743,7 @@ def system_from_tree(tree: Mapping[str, Any], source: str = "<tree>", base_dir: 
     ModelInputError
         For unknown keys, missing keys and out-of-range values.
     """
-    tree = copy.deepcopy(dict(tree))
+    tree = _copy_tree(dict(tree))
     flat = _flatten(tree)
     check_keys("", flat, SCHEMA, what="parameter")
     kind = flat.get("irregularity.kind", "german")
