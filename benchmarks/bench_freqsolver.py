@@ -32,6 +32,7 @@ from freqsolver import load_system, solve
 from freqsolver.channels import ALL_CHANNELS
 
 TARGET_BASELINE_S = 0.020
+TARGET_BASELINE_CPU_S = 0.005  # issue 19: solve + all PSDs, CPU time
 TARGET_STUDY_S = 0.5
 F = np.geomspace(0.2, 100.0, 2000)
 
@@ -62,12 +63,15 @@ def median_time(fn, repeats: int, warmup: int = 1, clock=time.perf_counter) -> f
 
 
 def cost_split(system, repeats: int) -> dict[str, float]:
-    """Median CPU times [s] of the parts of a baseline solve + all PSDs.
+    """Median CPU times [s] of the parts of a baseline solve + all PSDs, on the path ``solve`` takes.
 
-    The track (``PeriodicTrack`` set-up and ``response``) and the vehicle
-    pseudo-excitation solve (``pem_solve``) are timed on their own with the
-    inputs ``solve`` gives them; "rest of solve" is the median ``solve`` minus
-    those two (spectrum, vehicle matrices, assembly of the transfer functions).
+    The track (:func:`freqsolver.solver.track_response`: set-up, spans, waves and the
+    loaded chain) and the vehicle pseudo-excitation solve are timed on their own with
+    the inputs ``solve`` gives them, compiled (:mod:`freqsolver.compiled`) unless
+    ``RAILVIB_NUMBA=0``; for the numpy reference the track's set-up
+    (``PeriodicTrack``: spans and waves) is also timed alone. "rest of solve" is the
+    median ``solve`` minus those (spectrum, vehicle matrices, assembly of the transfer
+    functions).
 
     Parameters
     ----------
@@ -76,35 +80,46 @@ def cost_split(system, repeats: int) -> dict[str, float]:
     repeats : int
         Timed calls per part.
     """
+    from freqsolver import compiled
     from freqsolver.pem import pem_solve
     from freqsolver.periodic import PeriodicTrack
-    from freqsolver.solver import wheel_positions
+    from freqsolver.solver import track_response, wheel_positions
     from freqsolver.vehicle import vehicle_model
 
     omega = 2 * np.pi * F
     X = wheel_positions(system)
     veh = vehicle_model(system.vehicle)
-    tr = PeriodicTrack(system.track, omega).response(X)
+    tr = track_response(system.track, omega, X)
     C_c = tr.R + np.eye(len(veh.wheel_dofs))[:, :, None] / system.kh
-    r = np.exp(-1j * omega[None, :] * np.asarray(veh.wheel_x)[:, None] / (250 / 3.6))[:, None, :]
-    D_v = veh.dynamic_stiffness(omega)
+    r = np.exp(-1j * omega[None, :] * np.asarray(veh.wheel_x)[:, None] / (250 / 3.6))
     res = solve(system, speed_kmh=250, f=F)
-    pattern = (veh.K != 0) | (veh.C != 0) | (veh.M != 0)  # as solve passes it
     cpu = time.process_time  # CPU time: the split stays readable on a shared machine
+    if compiled.enabled():
+        def pem():
+            return compiled.pem_solve_compiled(veh, omega, C_c, r)
+
+        def setup():
+            return PeriodicTrack(system.track, omega)  # checks and support only: its waves are lazy
+    else:
+        pattern = (veh.K != 0) | (veh.C != 0) | (veh.M != 0)  # as solve passes it
+
+        def pem():
+            return pem_solve(veh.dynamic_stiffness(omega), veh.wheel_dofs, C_c, r[:, None, :], pattern=pattern)
+
+        def setup():
+            pt = PeriodicTrack(system.track, omega)
+            return pt.K_right  # the spans and waves
     out = {
-        "track set-up (PeriodicTrack)": median_time(lambda: PeriodicTrack(system.track, omega), repeats, clock=cpu),
-        "track response (wheels)": median_time(lambda: PeriodicTrack(system.track, omega).response(X), repeats,
-                                               clock=cpu),
-        "vehicle PEM (pem_solve)": median_time(lambda: pem_solve(D_v, veh.wheel_dofs, C_c, r, pattern=pattern),
-                                               repeats, clock=cpu),
+        "track set-up": median_time(setup, repeats, clock=cpu),
+        "track response (wheels)": median_time(lambda: track_response(system.track, omega, X), repeats, clock=cpu),
+        "vehicle PEM": median_time(pem, repeats, clock=cpu),
         "solve": median_time(lambda: solve(system, speed_kmh=250, f=F), repeats, clock=cpu),
         # a fresh result each time: the PSD cache of a result must not hide the first extraction
         "psd of 82 channels": median_time(lambda: [r_.psd(c) for r_ in [_copy(res)] for c in ALL_CHANNELS], repeats,
                                           clock=cpu),
     }
-    out["track response (wheels)"] -= out["track set-up (PeriodicTrack)"]
-    out["rest of solve"] = out["solve"] - out["track set-up (PeriodicTrack)"] - out["track response (wheels)"] \
-        - out["vehicle PEM (pem_solve)"]
+    out["track response (wheels)"] -= out["track set-up"]
+    out["rest of solve"] = out["solve"] - out["track set-up"] - out["track response (wheels)"] - out["vehicle PEM"]
     return out
 
 
@@ -153,6 +168,62 @@ def _own_study_runner():
     return run, len(cases), "loop over data/study.toml (freqsolver.study not available)"
 
 
+def ab_compiled(system, repeats: int) -> dict[str, tuple[float, float]]:
+    """Interleaved A/B of the whole job: numpy reference (``RAILVIB_NUMBA=0``) vs compiled chain.
+
+    Both paths run in this process, alternating call by call, so the machine's load hits
+    both alike. Returns per path the median (wall, CPU) [s].
+
+    Parameters
+    ----------
+    system : System
+        The baseline.
+    repeats : int
+        Timed calls per path.
+    """
+    old = os.environ.get("RAILVIB_NUMBA")
+    times: dict[str, tuple[list, list]] = {"numpy": ([], []), "compiled": ([], [])}
+    try:
+        for i in range(2 + repeats):
+            for name, flag in (("numpy", "0"), ("compiled", "1")):
+                os.environ["RAILVIB_NUMBA"] = flag
+                t0, c0 = time.perf_counter(), time.process_time()
+                whole_job(system)
+                if i >= 2:  # two warm-up rounds
+                    times[name][0].append(time.perf_counter() - t0)
+                    times[name][1].append(time.process_time() - c0)
+    finally:
+        if old is None:
+            os.environ.pop("RAILVIB_NUMBA", None)
+        else:
+            os.environ["RAILVIB_NUMBA"] = old
+    return {k: (statistics.median(w), statistics.median(c)) for k, (w, c) in times.items()}
+
+
+def first_use() -> dict[str, float]:
+    """Wall time [s] of import + first solve in a fresh process: numba cache empty (compiles) and filled.
+
+    Runs ``python -c`` twice with ``NUMBA_CACHE_DIR`` set to a new temporary folder (so the
+    cache next to the sources is neither used nor touched), then once with the numpy
+    reference (``RAILVIB_NUMBA=0``) for comparison.
+    """
+    import subprocess
+    import tempfile
+
+    code = ("import time; t0 = time.perf_counter(); import numpy as np; from freqsolver import load_system, solve; "
+            "solve(load_system(), speed_kmh=250, f=np.geomspace(0.2, 100, 2000)); print(time.perf_counter() - t0)")
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, NUMBA_CACHE_DIR=tmp, RAILVIB_NUMBA="1")
+        for name in ("cold (compiles)", "cached"):
+            out[name] = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                                             check=True).stdout.split()[-1])
+        env["RAILVIB_NUMBA"] = "0"
+        out["numpy reference"] = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                                      text=True, check=True).stdout.split()[-1])
+    return out
+
+
 def verdict(value: float, target: float) -> str:
     """``PASS`` if ``value <= target`` else ``MISS`` with the factor.
 
@@ -174,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
     """
     ap = argparse.ArgumentParser(description="Time freqsolver.solve and the paper study.")
     ap.add_argument("--quick", action="store_true", help="few repeats (a smoke run; the target line keeps 15)")
+    ap.add_argument("--first-use", action="store_true", help="also time import + first solve in fresh processes "
+                    "(numba cache empty / filled; ~15 s)")
     args = ap.parse_args(argv)
     rep_solve, rep_study, rep_lin = (5, 2, 3) if args.quick else (15, 5, 7)
 
@@ -201,12 +274,22 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  solve + psd() of all {len(ALL_CHANNELS)} channels {t_whole * 1e3:6.2f} ms   target <= "
           f"{TARGET_BASELINE_S * 1e3:.0f} ms  {verdict(t_whole, TARGET_BASELINE_S)}"
           + ("  (allocator tuned, as solve does by default)" if tuned else "  (allocator not tunable here)"))
-    print(f"  the same, CPU time              {c_whole * 1e3:6.2f} ms   (robust to other processes on a shared machine)")
+    print(f"  the same, CPU time              {c_whole * 1e3:6.2f} ms   target <= {TARGET_BASELINE_CPU_S * 1e3:.0f} ms  "
+          f"{verdict(c_whole, TARGET_BASELINE_CPU_S)}  (robust to other processes on a shared machine)")
     print(f"  the same, glibc's malloc        {t_untuned * 1e3:6.2f} ms   (RAILVIB_TUNE_ALLOCATOR=0: the allocator's defaults)")
-    print("  cost split (each part timed alone, CPU time, tuned allocator):")
-    for k in ("track set-up (PeriodicTrack)", "track response (wheels)", "vehicle PEM (pem_solve)", "rest of solve",
-              "psd of 82 channels"):
+    from freqsolver import compiled
+
+    print(f"  cost split ({'compiled chain' if compiled.enabled() else 'numpy reference'}; each part timed alone, "
+          "CPU time, tuned allocator):")
+    for k in ("track set-up", "track response (wheels)", "vehicle PEM", "rest of solve", "psd of 82 channels"):
         print(f"    {k:30s} {split[k] * 1e3:7.2f} ms  {split[k] / (split['solve'] + split['psd of 82 channels']):5.0%}")
+    ab = ab_compiled(system, max(rep_solve, 15))
+    (wn, cn), (wc, cc) = ab["numpy"], ab["compiled"]
+    print(f"  A/B interleaved, median of {max(rep_solve, 15)}: numpy reference (RAILVIB_NUMBA=0) {wn * 1e3:.2f} ms wall "
+          f"{cn * 1e3:.2f} ms CPU; compiled {wc * 1e3:.2f} ms wall {cc * 1e3:.2f} ms CPU; ratio (CPU) {cn / cc:.2f}")
+    if args.first_use:
+        fu = first_use()
+        print("  import + first solve in a fresh process [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in fu.items()))
     print(f"  solve alone, coupled            {t_solve * 1e3:6.2f} ms")
     print(f"  solve + table(), coupled        {t_table * 1e3:6.2f} ms")
     print(f"  solve, independent              {t_indep * 1e3:6.2f} ms")

@@ -3,15 +3,19 @@
     python benchmarks/bench_sweep.py            # 3 repeats per setting
     python benchmarks/bench_sweep.py --quick    # 1 repeat, fewer samples
     python benchmarks/bench_sweep.py --accuracy # band RMS error of the smoke sweep, old grid vs new nodes
+    python benchmarks/bench_sweep.py --ab /work/main   # in-process A/B: that source tree vs this one, interleaved
 
 For 500 and 2000 log-spaced frequencies (0.5-100 Hz), a Latin-hypercube sweep of the
 eleven parameters of ``data/sweeps/track_and_suspension.toml`` (every sample changes the
 track, so no track response is reused), two channels, 20 third-octave bands:
 
 - in process, no Dask (:func:`freqsolver.sweep.evaluate_chunk` on one core);
-- on a LocalCluster of 1 and of 2 process workers (started before the clock runs),
+- on a LocalCluster of 1 and of 2 process workers, started and warmed up before the clock runs
+  (each worker imports freqsolver and loads the compiled chain from numba's cache once:
+  ~0.5 s wall, a one-time cost per worker, printed apart);
 
-as the median of the repeats: solves per second, per worker, and the speed-up 1 -> 2
+as the median of the repeats: solves per second, per worker, the workers' CPU time per
+solve (``time.process_time`` in each worker, before and after), and the speed-up 1 -> 2
 workers. Prints the machine's load average: on a shared machine the speed-up is what the
 other users leave.
 """
@@ -98,6 +102,78 @@ def accuracy(step: int = 1) -> None:
           f"new {t_new:.4f} (ratio new/former {t_new / t_old:.2f})")
 
 
+def _warm_worker() -> float:
+    """Import freqsolver and run one small solve in this (worker) process; returns the wall time [s]."""
+    t0 = time.perf_counter()
+    import numpy as np
+
+    from freqsolver import load_system, solve
+
+    solve(load_system(), speed_kmh=250, f=np.geomspace(0.5, 100.0, 8))
+    return time.perf_counter() - t0
+
+
+def _cpu() -> float:
+    return time.process_time()
+
+
+_AB_CODE = """
+import json, sys, time, statistics
+sys.path.insert(0, {bench!r})
+from bench_sweep import make_sweep
+from freqsolver import tune_allocator
+from freqsolver.sweep import evaluate_chunk
+from pathlib import Path
+import tempfile
+tune_allocator()
+with tempfile.TemporaryDirectory() as tmp:
+    sw = make_sweep(Path(tmp), {n_freq}, {n_samples})
+    evaluate_chunk(sw.model, sw.names, sw.X[:4])
+    t0, c0 = time.perf_counter(), time.process_time()
+    evaluate_chunk(sw.model, sw.names, sw.X)
+    print(json.dumps([time.perf_counter() - t0, time.process_time() - c0]))
+"""
+
+
+def ab(other: str, rounds: int, n_freq: int = 500, n_samples: int = 96) -> None:
+    """In-process sweep throughput, the source tree ``other`` vs this one, interleaved in fresh processes.
+
+    Each round runs ``evaluate_chunk`` on the same Latin-hypercube sweep in a new process
+    per tree (``PYTHONPATH`` set to the tree), after a warm-up chunk of four samples; prints
+    the medians of wall and CPU time per sample and their ratios.
+
+    Parameters
+    ----------
+    other : str
+        Folder of the other source tree (e.g. a checkout of main).
+    rounds : int
+        Processes per tree.
+    n_freq, n_samples : int
+        Sweep size.
+    """
+    import json
+    import subprocess
+    import sys
+
+    here = str(Path(__file__).resolve().parents[1])
+    code = _AB_CODE.format(bench=str(Path(__file__).resolve().parent), n_freq=n_freq, n_samples=n_samples)
+    res: dict[str, list] = {other: [], here: []}
+    for _ in range(rounds):
+        for tree in (other, here):
+            env = dict(os.environ, PYTHONPATH=tree)
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            res[tree].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    med = {t: (statistics.median(r[0] for r in v) / n_samples, statistics.median(r[1] for r in v) / n_samples)
+           for t, v in res.items()}
+    print(f"in-process A/B, {n_freq} f, {n_samples} samples, median of {rounds} interleaved processes "
+          f"(load average {os.getloadavg()[0]:.2f}):")
+    for t in (other, here):
+        w, c = med[t]
+        print(f"  {t:30s} wall {w * 1e3:6.2f} ms  CPU {c * 1e3:6.2f} ms per sample  -> {1 / w:6.1f} solves/s wall, "
+              f"{1 / c:6.1f} per CPU second")
+    print(f"  ratio other/this: wall {med[other][0] / med[here][0]:.2f}, CPU {med[other][1] / med[here][1]:.2f}")
+
+
 def main(argv=None) -> int:
     """Run the benchmark and print the table.
 
@@ -108,38 +184,53 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one repeat, fewer samples")
     ap.add_argument("--accuracy", action="store_true", help="band RMS accuracy of the smoke sweep, then exit")
+    ap.add_argument("--ab", metavar="DIR", help="in-process A/B against the source tree DIR (e.g. a main checkout), "
+                    "then exit")
     args = ap.parse_args(argv)
     tune_allocator()
     if args.accuracy:
         accuracy()
         return 0
+    if args.ab:
+        ab(args.ab, rounds=3 if args.quick else 7)
+        return 0
     repeats = 1 if args.quick else 3
     print(f"load average before: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}; cores: {os.cpu_count()}")
-    rows = []
+    rows, warmups = [], []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for n_freq, n_samples in ((500, 96 if args.quick else 320), (2000, 32 if args.quick else 96)):
             sw = make_sweep(tmp, n_freq, n_samples)
-            t = []
+            evaluate_chunk(sw.model, sw.names, sw.X[:2])  # this process's first use (numba cache)
+            t, c = [], []
             for _ in range(repeats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 evaluate_chunk(sw.model, sw.names, sw.X)
                 t.append(time.perf_counter() - t0)
-            rate0 = n_samples / statistics.median(t)
-            rates = {}
+                c.append(time.process_time() - c0)
+            rate0, cpu0 = n_samples / statistics.median(t), statistics.median(c) / n_samples
+            rates, cpus = {}, {}
             for w in (1, 2):
                 with open_client(workers=w) as client:
+                    warm = client.run(_warm_worker)  # imports + the compiled chain's cache, before the clock
+                    warmups.append((n_freq, w, max(warm.values())))
                     addr = client.scheduler.address
-                    r = []
+                    r, cw = [], []
                     for i in range(repeats):
+                        c_before = client.run(_cpu)
                         res = run_sweep(sw, tmp / f"o{n_freq}_{w}_{i}", scheduler=addr, progress=False)
+                        c_after = client.run(_cpu)
                         r.append(res["solves_per_s"])
-                    rates[w] = statistics.median(r)
-            rows.append((n_freq, n_samples, rate0, rates[1], rates[2]))
+                        cw.append(sum(c_after[k] - c_before[k] for k in c_after) / n_samples)
+                    rates[w], cpus[w] = statistics.median(r), statistics.median(cw)
+            rows.append((n_freq, n_samples, rate0, rates[1], rates[2], cpu0, cpus[1], cpus[2]))
     print(f"{'freqs':>6s} {'samples':>8s} {'in-process':>11s} {'1 worker':>9s} {'2 workers':>10s} "
-          f"{'per worker (2)':>15s} {'speed-up 1->2':>14s}   [solves/s]")
-    for n_freq, n, r0, r1, r2 in rows:
-        print(f"{n_freq:6d} {n:8d} {r0:11.1f} {r1:9.1f} {r2:10.1f} {r2 / 2:15.1f} {r2 / r1:14.2f}")
+          f"{'per worker (2)':>15s} {'speed-up 1->2':>14s}   [solves/s]   CPU per solve [ms]: in-process, 1 w, 2 w")
+    for n_freq, n, r0, r1, r2, c0, c1, c2 in rows:
+        print(f"{n_freq:6d} {n:8d} {r0:11.1f} {r1:9.1f} {r2:10.1f} {r2 / 2:15.1f} {r2 / r1:14.2f}   "
+              f"{c0 * 1e3:22.2f} {c1 * 1e3:5.2f} {c2 * 1e3:5.2f}")
+    print("worker warm-up (import + first solve, before the clock) [s]: "
+          + ", ".join(f"{n} f {w} worker(s) {t:.2f}" for n, w, t in warmups))
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 

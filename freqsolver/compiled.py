@@ -194,7 +194,7 @@ def _invariant_graph(S, r1, r2, sign, Y, P, ip):
 
 
 @_jit
-def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_table, link, support, gaps, rhs0,
+def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_table, link, support, gaps, rhs0, active, colmap,
                   read_node, read_w, sleeper_node, k_scale, R, Rs):
     """Receptances ``R``, ``Rs`` (nw, nw, nf) [m/N] of the loaded periodic track, one frequency at a time.
 
@@ -333,12 +333,12 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_t
                 c0, c1 = CD[i - 1, 0, 1], CD[i - 1, 1, 1]
                 d01 = d01 - (u00 * c0 + u10 * c1)
                 d11 = d11 - (u01 * c0 + u11 * c1)
-                for col in range(nw):
+                for col in range(active[i]):
                     c0, c1 = CD[i - 1, 0, 2 + col], CD[i - 1, 1, 2 + col]
                     B[0, 2 + col] = rhs0[i, 0, col] - (u00 * c0 + u10 * c1)
                     B[1, 2 + col] = rhs0[i, 1, col] - (u01 * c0 + u11 * c1)
             else:
-                for col in range(nw):
+                for col in range(active[0]):
                     B[0, 2 + col] = rhs0[0, 0, col]
                     B[1, 2 + col] = rhs0[0, 1, col]
             if i < N - 1:
@@ -351,7 +351,8 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_t
             else:
                 u00 = u01 = u10 = u11 = 0j
             B[0, 0], B[0, 1], B[1, 0], B[1, 1] = u00, u01, u10, u11
-            _solve2_into(d00, d01, d10, d11, B, CD, i, 2 + nw)
+            # columns not yet started (sorted by first node) stay zero: the reference's ``first``
+            _solve2_into(d00, d01, d10, d11, B, CD, i, 2 + active[i])
         for col in range(nw):
             Xn[N - 1, 0, col] = CD[N - 1, 0, 2 + col]
             Xn[N - 1, 1, col] = CD[N - 1, 1, 2 + col]
@@ -368,8 +369,8 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_t
                     nd = read_node[j, t]
                     if nd >= 0:
                         acc += read_w[j, t, 0] * Xn[nd, 0, col] + read_w[j, t, 1] * Xn[nd, 1, col]
-                R[j, col, f] = acc * k_scale
-                Rs[j, col, f] = Xn[sleeper_node[j], 0, col] * k_scale
+                R[j, colmap[col], f] = acc * k_scale
+                Rs[j, colmap[col], f] = Xn[sleeper_node[j], 0, col] * k_scale
 
 
 def track_response(track, omega, X, coupling: str = "coupled") -> TrackResponse:
@@ -426,20 +427,26 @@ def track_response(track, omega, X, coupling: str = "coupled") -> TrackResponse:
             table = np.stack([pt.element() if s[0] == "element" else pt.span(s[1]) for s in spans])
         ng = len(g)
         N = len(support)
+        # load columns in the order of their first node: the forward sweep carries the started ones only
+        first = [min(node for node, _ in rd) for rd in reads]
+        colmap = np.array(sorted(range(ng), key=lambda k: first[k]), dtype=np.int64)
+        active = np.searchsorted(np.sort(first), np.arange(N), side="right").astype(np.int64)
         rhs0 = np.zeros((N, 2, ng))
         nread = max(len(rd) for rd in reads)
         read_node = np.full((ng, nread), -1, dtype=np.int64)
         read_w = np.zeros((ng, nread, 2))
         for j, rd in enumerate(reads):
             for t, (node, wgt) in enumerate(rd):
-                rhs0[node, :, j] += wgt
                 read_node[j, t] = node
                 read_w[j, t] = wgt
+        for c, k in enumerate(colmap):
+            for node, wgt in reads[k]:
+                rhs0[node, :, c] += wgt
         Rg = np.zeros((ng, ng, omega.size), dtype=complex)
         Rsg = np.zeros((ng, ng, omega.size), dtype=complex)
         _chain_kernel(omega, ksup, float(r.EI), float(r.m), lengths, Kst, Mst, fac, _KRYLOV_INV, table, not exact,
                       np.array(code, dtype=np.int64), np.array(support, dtype=np.bool_),
-                      np.array(gaps, dtype=np.int64), rhs0, read_node, read_w,
+                      np.array(gaps, dtype=np.int64), rhs0, active, colmap, read_node, read_w,
                       np.array(sleeper_node, dtype=np.int64), float(pt.k_scale), Rg, Rsg)
         R[np.ix_(g, g)] = Rg
         Rs[np.ix_(g, g)] = Rsg
