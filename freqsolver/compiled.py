@@ -373,6 +373,58 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_t
                 Rs[j, colmap[col], f] = Xn[sleeper_node[j], 0, col] * k_scale
 
 
+_PLANS: dict = {}  # the chain's frequency-independent arrays per layout (a sweep keeps its wheels and bays)
+
+
+def _chain_plan(pt: PeriodicTrack, bay: np.ndarray, xi: np.ndarray) -> tuple:
+    """The kernel's description of one wheel group's chain (links, supports, loads, reads), cached."""
+    r = pt.track.rail
+    key = (pt.l, pt.track.rail_model, pt.track.fe_elements, r.EI, r.m, tuple(bay.tolist()), tuple(xi.tolist()))
+    if key in _PLANS:
+        return _PLANS[key]
+    links, support, reads, sleeper_node = pt.chain_layout(bay, xi)
+    spans = [("span", pt.l)]  # span 0: the cell
+    gaps: list = []
+    code = []
+    for lk in links:
+        if lk[0] == "stretch":
+            if lk[1] not in gaps:
+                gaps.append(lk[1])
+            code.append(-gaps.index(lk[1]) - 1)
+        else:
+            k = lk if lk[0] == "element" else ("span", round(lk[1] / pt.l, 12) * pt.l)
+            if k not in spans:
+                spans.append(k)
+            code.append(spans.index(k))
+    lengths = np.array([s[1] if s[0] == "span" else pt.l / pt.track.fe_elements for s in spans])
+    HK = np.array([hermite_element(r.EI, r.m, float(L)) for L in lengths])  # (nL, 2, 4, 4): the static spans
+    ng, N = len(bay), len(support)
+    # load columns in the order of their first node: the forward sweep carries the started ones only
+    first = [min(node for node, _ in rd) for rd in reads]
+    colmap = np.array(sorted(range(ng), key=lambda k: first[k]), dtype=np.int64)
+    active = np.searchsorted(np.sort(first), np.arange(N), side="right").astype(np.int64)
+    rhs0 = np.zeros((N, 2, ng))
+    nread = max(len(rd) for rd in reads)
+    read_node = np.full((ng, nread), -1, dtype=np.int64)
+    read_w = np.zeros((ng, nread, 2))
+    for j, rd in enumerate(reads):
+        for t, (node, wgt) in enumerate(rd):
+            read_node[j, t] = node
+            read_w[j, t] = wgt
+    for c, k in enumerate(colmap):
+        for node, wgt in reads[k]:
+            rhs0[node, :, c] += wgt
+    plan = (lengths, np.ascontiguousarray(HK[:, 0]), np.ascontiguousarray(HK[:, 1]), np.array(code, dtype=np.int64),
+            np.array(support, dtype=np.bool_), np.array(gaps, dtype=np.int64), rhs0, active, colmap, read_node,
+            read_w, np.array(sleeper_node, dtype=np.int64), spans)
+    for arr in plan[:-1]:
+        arr.flags.writeable = False
+    if len(_PLANS) > 256:
+        _PLANS.clear()
+    _PLANS[key] = plan
+    return plan
+
+
 def track_response(track, omega, X, coupling: str = "coupled") -> TrackResponse:
     """Compiled :meth:`freqsolver.periodic.PeriodicTrack.response` (same inputs, same result to round-off).
 
@@ -403,51 +455,18 @@ def track_response(track, omega, X, coupling: str = "coupled") -> TrackResponse:
     R = np.zeros((nw, nw, omega.size), dtype=complex)
     Rs = np.zeros((nw, nw, omega.size), dtype=complex)
     for g in groups:
-        links, support, reads, sleeper_node = pt.chain_layout(bay[g], xi[g])
-        spans = [("span", pt.l)]  # span 0: the cell
-        gaps: list = []
-        code = []
-        for lk in links:
-            if lk[0] == "stretch":
-                if lk[1] not in gaps:
-                    gaps.append(lk[1])
-                code.append(-gaps.index(lk[1]) - 1)
-            else:
-                key = lk if lk[0] == "element" else ("span", round(lk[1] / pt.l, 12) * pt.l)
-                if key not in spans:
-                    spans.append(key)
-                code.append(spans.index(key))
-        lengths = np.array([s[1] if s[0] == "span" else pt.l / track.fe_elements for s in spans])
+        plan = _chain_plan(pt, bay[g], xi[g])
+        lengths, Kst, Mst, code, support, gaps, rhs0, active, colmap, read_node, read_w, sleeper_node, spans = plan
         if exact:
-            HK = np.array([hermite_element(r.EI, r.m, float(L)) for L in lengths])  # (nL, 2, 4, 4)
-            Kst, Mst = np.ascontiguousarray(HK[:, 0]), np.ascontiguousarray(HK[:, 1])
             table = np.zeros((1, 4, 4, 1), dtype=complex)
         else:  # Timoshenko and Hermite-element spans: the reference's numpy spans, then the compiled chain
-            Kst = Mst = np.zeros((lengths.size, 4, 4))
             table = np.stack([pt.element() if s[0] == "element" else pt.span(s[1]) for s in spans])
         ng = len(g)
-        N = len(support)
-        # load columns in the order of their first node: the forward sweep carries the started ones only
-        first = [min(node for node, _ in rd) for rd in reads]
-        colmap = np.array(sorted(range(ng), key=lambda k: first[k]), dtype=np.int64)
-        active = np.searchsorted(np.sort(first), np.arange(N), side="right").astype(np.int64)
-        rhs0 = np.zeros((N, 2, ng))
-        nread = max(len(rd) for rd in reads)
-        read_node = np.full((ng, nread), -1, dtype=np.int64)
-        read_w = np.zeros((ng, nread, 2))
-        for j, rd in enumerate(reads):
-            for t, (node, wgt) in enumerate(rd):
-                read_node[j, t] = node
-                read_w[j, t] = wgt
-        for c, k in enumerate(colmap):
-            for node, wgt in reads[k]:
-                rhs0[node, :, c] += wgt
         Rg = np.zeros((ng, ng, omega.size), dtype=complex)
         Rsg = np.zeros((ng, ng, omega.size), dtype=complex)
         _chain_kernel(omega, ksup, float(r.EI), float(r.m), lengths, Kst, Mst, fac, _KRYLOV_INV, table, not exact,
-                      np.array(code, dtype=np.int64), np.array(support, dtype=np.bool_),
-                      np.array(gaps, dtype=np.int64), rhs0, active, colmap, read_node, read_w,
-                      np.array(sleeper_node, dtype=np.int64), float(pt.k_scale), Rg, Rsg)
+                      code, support, gaps, rhs0, active, colmap, read_node, read_w, sleeper_node, float(pt.k_scale),
+                      Rg, Rsg)
         R[np.ix_(g, g)] = Rg
         Rs[np.ix_(g, g)] = Rsg
     return TrackResponse(omega=omega, R=R, R_sleeper_node=Rs, t_sleeper=t_s, t_ballast=t_b,
@@ -569,6 +588,9 @@ def _pem_kernel(ent, Kv, Cv, Mv, w_idx, b_idx, cptr, crow, bptr, bcol, fwp, fwk,
             fc[i, f] = acc
 
 
+_PEM_PLANS: dict = {}  # structural-zero lists per vehicle pattern
+
+
 def _lists(mask) -> tuple[np.ndarray, np.ndarray]:
     """Compressed rows of a boolean matrix: ``ptr`` (rows + 1) and the column of each true entry."""
     mask = np.asarray(mask, dtype=bool)
@@ -600,13 +622,14 @@ def pem_solve_compiled(veh, omega, C_c, r) -> tuple[np.ndarray, np.ndarray]:
     """
     K, C, M = (np.asarray(a, dtype=float) for a in (veh.K, veh.C, veh.M))
     P = (K != 0) | (C != 0) | (M != 0)
-    w = np.array(veh.wheel_dofs, dtype=np.int64)
-    b = np.array([i for i in range(K.shape[0]) if i not in veh.wheel_dofs], dtype=np.int64)
-    ent = np.argwhere(P).astype(np.int64)
-    cptr, crow = _lists(P[np.ix_(w, np.concatenate([w, b]))].T)  # per column of [D_ww | D_wb]: its wheels
-    bptr, bcol = _lists(P[np.ix_(b, w)])
-    fwp, fwk = _lists(P[np.ix_(w, w)])
-    fbp, fbk = _lists(P[np.ix_(w, b)])
+    key = (P.shape, P.tobytes(), tuple(veh.wheel_dofs))
+    if key not in _PEM_PLANS:
+        w = np.array(veh.wheel_dofs, dtype=np.int64)
+        b = np.array([i for i in range(K.shape[0]) if i not in veh.wheel_dofs], dtype=np.int64)
+        _PEM_PLANS[key] = (w, b, np.ascontiguousarray(np.argwhere(P), dtype=np.int64),
+                           *_lists(P[np.ix_(w, np.concatenate([w, b]))].T),  # per column of [D_ww | D_wb]
+                           *_lists(P[np.ix_(b, w)]), *_lists(P[np.ix_(w, w)]), *_lists(P[np.ix_(w, b)]))
+    w, b, ent, cptr, crow, bptr, bcol, fwp, fwk, fbp, fbk = _PEM_PLANS[key]
     nf = omega.size
     q = np.zeros((K.shape[0], nf), dtype=complex)
     fc = np.zeros((w.size, nf), dtype=complex)

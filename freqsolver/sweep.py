@@ -310,6 +310,25 @@ def sample(problem: dict, method: str, n: int, seed: int, levels=None) -> np.nda
     return np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
 
 
+_QUADRATURE: dict = {}
+
+
+def _quadrature(bands: np.ndarray, counts) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~freqsolver.spectral.band_quadrature`, once per worker process and sweep (read-only arrays).
+
+    Every chunk of a sweep has the same bands: the Gauss-Legendre nodes (an eigenvalue problem per
+    band) cost ~0.7 ms per chunk otherwise.
+    """
+    key = (bands.tobytes(), bands.shape, tuple(int(c) for c in counts))
+    if key not in _QUADRATURE:
+        f, W = band_quadrature(bands, counts)
+        f.flags.writeable = W.flags.writeable = False
+        if len(_QUADRATURE) > 16:
+            _QUADRATURE.clear()
+        _QUADRATURE[key] = (f, W)
+    return _QUADRATURE[key]
+
+
 def evaluate_chunk(model: dict, names: tuple, X: np.ndarray) -> np.ndarray:
     """Evaluate a chunk of samples (one Dask task).
 
@@ -337,7 +356,7 @@ def evaluate_chunk(model: dict, names: tuple, X: np.ndarray) -> np.ndarray:
     base = System.from_toml(model["system_toml"], source="sweep")
     f = np.asarray(model["f"])
     bands = np.asarray(model["bands"])
-    f_nodes, W = band_quadrature(bands, model["nodes_per_band"])  # W: (n_bands, nf) [Hz]
+    f_nodes, W = _quadrature(bands, model["nodes_per_band"])  # W: (n_bands, nf) [Hz]
     if not np.array_equal(f_nodes, f):
         raise ValueError("sweep model: the frequencies are not the bands' quadrature nodes")
     cache = TrackCache()
