@@ -160,16 +160,17 @@ def _span_exact(EI, m, L, beta, w, Kst, Mst, fac, inv, out, s):
 
 
 @_jit
-def _invariant_graph(S, r1, r2, sign, Y, P, ip):
-    """``P`` of :func:`freqsolver.periodic._invariant_graph` at one frequency (``Y``: a 4 x 4 buffer)."""
+def _invariant_graph(S, S2, r1, r2, sign, Y, P, ip):
+    """``P`` of :func:`freqsolver.periodic._invariant_graph` at one frequency (``Y``: a 4 x 4 buffer).
+
+    ``Y = (S - r1 I)(S - r2 I)`` is formed as ``S^2 - (r1 + r2) S + r1 r2 I`` from the square
+    ``S2`` shared by both graphs (16 instead of 64 products each; round-off as the reference).
+    """
+    sr, pr = r1 + r2, r1 * r2
     for i in range(4):
         for j in range(4):
-            acc = 0j
-            for k in range(4):
-                a = S[i, k] - r1 if i == k else S[i, k]
-                b = S[k, j] - r2 if k == j else S[k, j]
-                acc = a * b if k == 0 else acc + a * b
-            Y[i, j] = acc
+            v = S2[i, j] - sr * S[i, j]
+            Y[i, j] = v + pr if i == j else v
     g00 = g01 = g10 = g11 = 0j
     h00 = h01 = h10 = h11 = 0j
     for k in range(4):
@@ -215,6 +216,7 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_t
     st = np.zeros((max(ng, 1), 4, 4), np.complex128)
     S = np.zeros((4, 4), np.complex128)
     Y = np.zeros((4, 4), np.complex128)
+    S2 = np.zeros((4, 4), np.complex128)
     B24 = np.zeros((2, 4), np.complex128)
     X24 = np.zeros((1, 2, 4), np.complex128)
     K2 = np.zeros((2, 2, 2), np.complex128)  # K_right, K_left
@@ -260,8 +262,14 @@ def _chain_kernel(omega, ksup, EI, m, lengths, Kst, Mst, fac, kinv, table, use_t
         la = (c1 + sq) * 0.5 if abs(c1 + sq) >= abs(c1 - sq) else (c1 - sq) * 0.5
         lb = (c2 - 2.0) / la
         nu0, nu1 = _big_root(la), _big_root(lb)
-        _invariant_graph(S, nu0, nu1, -1.0, Y, K2, 0)
-        _invariant_graph(S, 1.0 / nu0, 1.0 / nu1, 1.0, Y, K2, 1)
+        for i in range(4):
+            for j in range(4):
+                acc = S[i, 0] * S[0, j]
+                for k in range(1, 4):
+                    acc += S[i, k] * S[k, j]
+                S2[i, j] = acc
+        _invariant_graph(S, S2, nu0, nu1, -1.0, Y, K2, 0)
+        _invariant_graph(S, S2, 1.0 / nu0, 1.0 / nu1, 1.0, Y, K2, 1)
         # A_right = S11 - S12 K_right, A_left_inv = S22^T - S12^T K_left
         for i in range(2):
             for j in range(2):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import numpy as np
 
@@ -85,11 +86,23 @@ def track_response(track, omega, X, coupling: str = "coupled"):
     TrackResponse
         As :meth:`freqsolver.periodic.PeriodicTrack.response` (the numpy reference), equal to round-off.
     """
-    from . import compiled  # numba's import (~0.2 s) only where a stationary solve runs
-
-    if compiled.enabled():
+    compiled = _compiled()
+    if compiled is not None:
         return compiled.track_response(track, omega, X, coupling)
     return PeriodicTrack(track, omega).response(X, coupling=coupling)
+
+
+def _compiled():
+    """:mod:`freqsolver.compiled`, or None for the numpy reference (``RAILVIB_NUMBA=0`` or numba missing).
+
+    Imported on first use: numba's import (~0.2 s) is paid only by a process that solves, and not
+    at all under ``RAILVIB_NUMBA=0``.
+    """
+    if os.environ.get("RAILVIB_NUMBA", "1").strip() == "0":
+        return None
+    from . import compiled
+
+    return compiled if compiled.enabled() else None
 
 
 def default_frequencies(fmin: float = 0.2, fmax: float = 100.0, n: int = 2000) -> np.ndarray:
@@ -363,9 +376,8 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
         tr = track_response(system.track, omega, X, coupling)
     x = np.asarray(veh.wheel_x)
     r = np.exp(-1j * omega[None, :] * x[:, None] / v)  # (nw, nf)
-    from . import compiled
-
-    if compiled.enabled():
+    compiled = _compiled()
+    if compiled is not None:
         def pem(C_c):
             return compiled.pem_solve_compiled(veh, omega, C_c, r)
     else:
