@@ -9,13 +9,19 @@ chain is one loop body, so the intermediates are a few hundred complex numbers i
 buffers reused at every frequency: spans (Krylov series), cell transfer matrix, wave
 eigenvalues, invariant graphs, decaying-wave stretches, the loaded chain's block
 Thomas solve, the receptances, then the vehicle's pseudo-excitation solve. Measured
-in PROFILE_solver.md section 1 (same run, A/B): baseline solve + all PSDs at 2000 f.
+in benchmarks/PROFILE_solver.md section 1 (A/B in the same run): the baseline solve + all PSDs
+at 2000 f takes about half the reference's CPU time; the per-frequency arithmetic (~3500 complex
+multiply-adds, ~1 ns each in scalar code) now bounds it, not numpy's per-call overhead.
 
-The operations follow the numpy reference term by term (same formulas, same
-summation order, same pivot rule), so the results agree to round-off; they are not
-bit-identical (libm vs numpy's complex sqrt and division, ``x**3`` as products).
-``RAILVIB_NUMBA=0`` selects the numpy reference (:func:`enabled`); the test
-``tests/freqsolver/test_compiled.py`` compares the two on every channel.
+The operations follow the numpy reference term by term (same formulas, same summation
+order, same pivot rule), except where a measured cost said otherwise: divisions become
+products by a reciprocal (the span series, the pivots), the pivot's modulus is compared
+squared, ``(S - r1 I)(S - r2 I)`` is formed from one ``S^2`` and multiply-adds may be fused
+(``fastmath={"contract"}``, which is deterministic for a given machine). So the results agree
+with the reference to round-off, not bit for bit: worst 4.4e-12 of a channel's peak over all
+86 channels (baseline, 2000 f), where moving the reference's own support stiffness by one
+ulp moves them by 5.7e-12. ``RAILVIB_NUMBA=0`` selects the numpy reference (numba is then not
+imported); ``tests/freqsolver/test_compiled.py`` compares the two on every channel.
 
 Compilation happens on first use and is cached on disk (``cache=True``): next to this
 file in ``__pycache__`` when that is writable, else in numba's per-user cache
@@ -56,9 +62,9 @@ else:  # pragma: no cover
 
 # -- 2 x 2 helpers (the numpy reference's formulas, one frequency) ----------------------------------
 
-# Helpers take a stack and an index rather than a view: a view inside the frequency loop costs
-# a reference-count round trip and a generic copy (measured: the chain's non-span part
-# 3.8 -> see PROFILE_solver.md after writing them this way).
+# Helpers write into a slot of a stack (array, index) rather than into a view: no array
+# objects are made inside the frequency loop (measured: no faster, 3.8 ms either way; kept
+# because the kernel then allocates nothing per frequency).
 
 @_jit
 def _solve2_into(a, b, c, d, B, out, io, ncol):
@@ -106,8 +112,8 @@ _KRYLOV_INV = _krylov_reciprocals()
 def _krylov(x, inv, tol=1e-17):
     """S, T, U, V of real x >= 0 by their all-positive series (as :func:`freqsolver.rail._krylov`).
 
-    ``inv``: :func:`_krylov_reciprocals` (a multiplication instead of a division per term: the
-    divisions were most of the spans' cost, 0.87 ms of 2000 f).
+    ``inv``: :func:`_krylov_reciprocals` (a multiplication instead of a division per term:
+    the spans 0.70 -> 0.65 ms of 2000 f).
     """
     x4 = x**4
     t0, t1, t2, t3 = 1.0, x, x**2 / 2.0, x**3 / 6.0
@@ -489,7 +495,8 @@ def _solve_pivot(M, n, ncol, X):
     :func:`~freqsolver.linalg.solve_small`: the largest modulus, the first of equals).
 
     The modulus is compared squared and each pivot is inverted once (one division per row,
-    not per entry): hypot and the complex divisions were ~60 % of the PEM's 2.4 ms (2000 f).
+    not per entry): with the fused multiply-adds, the PEM kernel 2.75 -> 1.8 ms at 2000 f
+    (a complex division ~7 ns, a hypot ~17 ns, a complex product ~1 ns here).
     """
     for k in range(n - 1):
         p, best = k, M[k, k].real ** 2 + M[k, k].imag ** 2
@@ -525,8 +532,8 @@ def _pem_kernel(ent, Kv, Cv, Mv, w_idx, b_idx, cptr, crow, bptr, bcol, fwp, fwk,
     (nnz, 2) with the values ``Kv``, ``Cv``, ``Mv`` of ``D``; per column j of ``[D_ww | D_wb]``
     the wheels ``crow[cptr[j]:cptr[j+1]]`` with a non-zero; per body row the wheels
     ``bcol[bptr[i]:bptr[i+1]]``; per wheel row the wheels ``fwk[fwp..]`` and bodies ``fbk[fbp..]``.
-    The same sums in the same order as the reference's masked products (lists, not a test of
-    the pattern per term: the indirect tests were ~half of the kernel's 1.8 ms at 2000 f).
+    The same sums in the same order as the reference's masked products (lists rather than a
+    test of the pattern per term: measured as fast, 1.77 vs 1.81 ms at 2000 f).
     """
     nf = omega.size
     n = q.shape[0]
