@@ -124,7 +124,8 @@ from bench_sweep import make_sweep
 from freqsolver import tune_allocator
 from freqsolver.sweep import evaluate_chunk
 from pathlib import Path
-import tempfile
+import tempfile, freqsolver
+assert freqsolver.__file__.startswith({tree!r}), freqsolver.__file__
 tune_allocator()
 with tempfile.TemporaryDirectory() as tmp:
     sw = make_sweep(Path(tmp), {n_freq}, {n_samples})
@@ -156,12 +157,15 @@ def ab(other: str, rounds: int, n_freq: int = 500, n_samples: int = 96) -> None:
     import sys
 
     here = str(Path(__file__).resolve().parents[1])
-    code = _AB_CODE.format(bench=str(Path(__file__).resolve().parent), n_freq=n_freq, n_samples=n_samples)
     res: dict[str, list] = {other: [], here: []}
     for _ in range(rounds):
         for tree in (other, here):
-            env = dict(os.environ, PYTHONPATH=tree)
-            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            code = _AB_CODE.format(bench=str(Path(__file__).resolve().parent), n_freq=n_freq, n_samples=n_samples,
+                                   tree=str(Path(tree).resolve()))
+            env = dict(os.environ, PYTHONPATH=tree, PYTHONDONTWRITEBYTECODE="1")  # leaves the other tree as it is
+            # cwd: a neutral folder, since "python -c" puts the working directory before PYTHONPATH
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                                 cwd=tempfile.gettempdir())
             res[tree].append(json.loads(out.stdout.strip().splitlines()[-1]))
     med = {t: (statistics.median(r[0] for r in v) / n_samples, statistics.median(r[1] for r in v) / n_samples)
            for t, v in res.items()}
