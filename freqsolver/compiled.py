@@ -35,6 +35,7 @@ import os
 
 import numpy as np
 
+from .errors import ModelInputError
 from .periodic import PeriodicTrack, TrackResponse, wheel_layout
 from .rail import hermite_element
 
@@ -455,6 +456,8 @@ def track_response(track, omega, X, coupling: str = "coupled") -> TrackResponse:
     -------
     TrackResponse
     """
+    if coupling not in ("coupled", "independent"):
+        raise ModelInputError("coupling", coupling, "must be 'coupled' or 'independent'")
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
     pt = PeriodicTrack(track, omega)  # the reference's input checks and layout; its waves are never computed here
     Xa = np.asarray(X, dtype=float)

@@ -70,3 +70,11 @@ def test_equivalent_contact_path(monkeypatch, baseline):
     np.testing.assert_allclose(k1, k0, rtol=1e-9)
     a, b = out[0].psd("contact1.force"), out[1].psd("contact1.force")
     assert np.abs(a - b).max() <= PEAK_RTOL * np.abs(a).max()
+
+
+def test_bad_coupling_is_refused_as_by_the_reference(baseline):
+    from freqsolver.compiled import track_response
+    from freqsolver.errors import ModelInputError
+
+    with pytest.raises(ModelInputError, match="coupling"):
+        track_response(baseline.track, 2 * np.pi * F, baseline.wheel_positions(), coupling="sideways")
