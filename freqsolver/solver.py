@@ -37,7 +37,7 @@ class TrackCache:
         self.hits = 0
         self.misses = 0
 
-    def response(self, track, omega, X, coupling):
+    def response(self, track, omega, X, coupling, engine=None):
         """The :class:`~freqsolver.periodic.TrackResponse` for these inputs (computed once).
 
         Parameters
@@ -48,9 +48,11 @@ class TrackCache:
         X : ndarray, shape (nw,)
             Wheel positions along the track [m].
         coupling : str
+        engine : {None, "numpy", "compiled"}
+            As :func:`solve`.
         """
-        key = (track, omega.tobytes(), np.asarray(X, float).tobytes(), coupling)
-        return self.memo(key, lambda: track_response(track, omega, X, coupling))
+        key = (track, omega.tobytes(), np.asarray(X, float).tobytes(), coupling, _engine_name(engine))
+        return self.memo(key, lambda: track_response(track, omega, X, coupling, engine=engine))
 
     def memo(self, key, compute):
         """The value stored under ``key``, computed once by ``compute()`` (e.g. moving-frame receptances).
@@ -69,8 +71,8 @@ class TrackCache:
         return self._store[key]
 
 
-def track_response(track, omega, X, coupling: str = "coupled"):
-    """The rail receptances at the wheels: compiled (:mod:`freqsolver.compiled`) unless ``RAILVIB_NUMBA=0``.
+def track_response(track, omega, X, coupling: str = "coupled", *, engine=None):
+    """The rail receptances at the wheels, by the numpy reference or the compiled chain (:func:`solve`'s ``engine``).
 
     Parameters
     ----------
@@ -80,25 +82,42 @@ def track_response(track, omega, X, coupling: str = "coupled"):
     X : ndarray, shape (nw,)
         Wheel positions along the track [m].
     coupling : {"coupled", "independent"}
+    engine : {None, "numpy", "compiled"}
+        As :func:`solve`.
 
     Returns
     -------
     TrackResponse
         As :meth:`freqsolver.periodic.PeriodicTrack.response` (the numpy reference), equal to round-off.
     """
-    compiled = _compiled()
+    compiled = _compiled(engine)
     if compiled is not None:
         return compiled.track_response(track, omega, X, coupling)
     return PeriodicTrack(track, omega).response(X, coupling=coupling)
 
 
-def _compiled():
-    """:mod:`freqsolver.compiled`, or None for the numpy reference (``RAILVIB_NUMBA=0`` or numba missing).
+ENGINES = (None, "numpy", "compiled")
 
-    Imported on first use: numba's import (~0.2 s) is paid only by a process that solves, and not
-    at all under ``RAILVIB_NUMBA=0``.
+
+def _engine_name(engine) -> str:
+    """The engine a solve will use: ``"numpy"`` or ``"compiled"``."""
+    return "compiled" if _compiled(engine) is not None else "numpy"
+
+
+def _compiled(engine=None):
+    """:mod:`freqsolver.compiled`, or None for the numpy reference.
+
+    ``RAILVIB_NUMBA=0`` never compiles and ``=1`` always does (whatever ``engine`` says); otherwise
+    ``engine="compiled"`` does and ``None`` (the default) means numpy. The default is numpy because a
+    process pays to load numba and its cached kernels (+0.3 s CPU, +0.5 s wall, measured; 9-17 s to
+    compile them the first time after an install) and gains ~5 ms per 2000-frequency solve: it pays
+    after ~100 solves, i.e. in sweeps (which ask for it), not in one command's few solves. numba is
+    imported here, on first use, and never under ``RAILVIB_NUMBA=0``.
     """
-    if os.environ.get("RAILVIB_NUMBA", "1").strip() == "0":
+    if engine not in ENGINES:
+        raise ModelInputError("engine", engine, "must be None (the default: numpy), 'numpy' or 'compiled'")
+    env = os.environ.get("RAILVIB_NUMBA", "").strip()
+    if env == "0" or (env != "1" and engine != "compiled"):
         return None
     from . import compiled
 
@@ -268,7 +287,7 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
           coupling: str = "coupled", spectrum=None, track_cache: "TrackCache | None" = None,
           frame: str = "stationary", n_harmonics="auto", contact: str = "linear", closure: str = "force",
           contact_stiffness=None, contact_rtol: float = 1e-6, contact_max_iter: int = 50,
-          contact_relaxation: float = 1.0) -> RandomResponse:
+          contact_relaxation: float = 1.0, engine=None) -> RandomResponse:
     """Random response of the vehicle on the infinite periodic track (pseudo-excitation method).
 
     Parameters
@@ -319,6 +338,12 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
         ``"equivalent"``: largest number of updates (default 50).
     contact_relaxation : float
         ``"equivalent"``: under-relaxation factor in (0, 1] (default 1, none).
+    engine : {None, "numpy", "compiled"}
+        Stationary frame: the per-frequency track chain and PEM by numpy (the reference) or by the
+        numba-compiled loops of :mod:`freqsolver.compiled` (equal to round-off, ~1e-12 of a channel's
+        peak; ~2x faster per solve, but loading them costs a process ~0.3 s, so they pay in sweeps).
+        Default None: numpy, unless the environment variable ``RAILVIB_NUMBA=1`` (``=0`` forces numpy
+        even for ``"compiled"``).
 
     Returns
     -------
@@ -340,6 +365,8 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
         raise ModelInputError("coupling", coupling, "must be 'coupled' or 'independent'")
     if frame not in ("stationary", "moving"):
         raise ModelInputError("frame", frame, "must be 'stationary' or 'moving'")
+    if engine not in ENGINES:
+        raise ModelInputError("engine", engine, "must be None (the default: numpy), 'numpy' or 'compiled'")
     nw = len(system.vehicle.wheel_x)
     k_given = check_contact(contact, closure, contact_stiffness, nw)
     if frame == "moving":
@@ -371,12 +398,12 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
     veh = vehicle_model(system.vehicle)
     X = wheel_positions(system)
     if track_cache is not None:
-        tr = track_cache.response(system.track, omega, X, coupling)
+        tr = track_cache.response(system.track, omega, X, coupling, engine=engine)
     else:
-        tr = track_response(system.track, omega, X, coupling)
+        tr = track_response(system.track, omega, X, coupling, engine=engine)
     x = np.asarray(veh.wheel_x)
     r = np.exp(-1j * omega[None, :] * x[:, None] / v)  # (nw, nf)
-    compiled = _compiled()
+    compiled = _compiled(engine)
     if compiled is not None:
         def pem(C_c):
             return compiled.pem_solve_compiled(veh, omega, C_c, r)

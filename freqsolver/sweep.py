@@ -363,8 +363,9 @@ def evaluate_chunk(model: dict, names: tuple, X: np.ndarray) -> np.ndarray:
     out = np.zeros((X.shape[0], len(model["channels"]), bands.shape[0]))
     for i, row in enumerate(X):
         system, v = _sample_system(base, names, row, model["speed_kmh"])
+        # compiled chain: a sweep's hundreds of solves per worker repay loading numba (freqsolver.solver._compiled)
         res = solve(system, speed_kmh=v, f=f, coupling=model["coupling"], track_cache=cache,
-                    frame=model.get("frame", "stationary"))
+                    frame=model.get("frame", "stationary"), engine="compiled")
         # moving frame: the time-averaged random part; the deterministic sleeper-passing lines are not in the RMS
         psd = np.stack([res.psd(c) for c in model["channels"]])  # (n_channels, nf)
         out[i] = np.sqrt(psd @ W.T)  # Gauss-Legendre per band

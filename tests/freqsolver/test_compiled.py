@@ -54,6 +54,7 @@ def test_compiled_is_deterministic(monkeypatch, baseline):
 
 
 def test_switch(monkeypatch):
+    """``RAILVIB_NUMBA`` switches the compiled module off and on."""
     monkeypatch.setenv("RAILVIB_NUMBA", "0")
     assert not enabled()
     monkeypatch.setenv("RAILVIB_NUMBA", "1")
@@ -78,3 +79,23 @@ def test_bad_coupling_is_refused_as_by_the_reference(baseline):
 
     with pytest.raises(ModelInputError, match="coupling"):
         track_response(baseline.track, 2 * np.pi * F, baseline.wheel_positions(), coupling="sideways")
+
+
+def test_engine_option_and_its_default(monkeypatch, baseline):
+    """``engine``: the default is the numpy reference (loading numba costs a process more than a few solves
+    save: freqsolver.solver._compiled), bit for bit what ``RAILVIB_NUMBA=0`` gives; ``"compiled"`` is
+    what ``RAILVIB_NUMBA=1`` gives, bit for bit; ``RAILVIB_NUMBA=0`` wins over ``"compiled"``; anything
+    else is refused naming the field (a sweep asks for the compiled chain: tests/freqsolver/test_sweep.py)."""
+    from freqsolver.errors import ModelInputError
+
+    monkeypatch.delenv("RAILVIB_NUMBA", raising=False)
+    default = np.stack([solve(baseline, speed_kmh=250, f=F).psd(c) for c in ALL_CHANNELS])
+    chosen = np.stack([solve(baseline, speed_kmh=250, f=F, engine="compiled").psd(c) for c in ALL_CHANNELS])
+    assert np.array_equal(default, _psds(baseline, monkeypatch, "0"))
+    assert np.array_equal(chosen, _psds(baseline, monkeypatch, "1"))
+    assert not np.array_equal(default, chosen)  # the two engines round differently: the switch is real
+    monkeypatch.setenv("RAILVIB_NUMBA", "0")
+    forced = np.stack([solve(baseline, speed_kmh=250, f=F, engine="compiled").psd(c) for c in ALL_CHANNELS])
+    assert np.array_equal(forced, default)
+    with pytest.raises(ModelInputError, match="engine"):
+        solve(baseline, speed_kmh=250, f=F, engine="fortran")

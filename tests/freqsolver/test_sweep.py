@@ -124,6 +124,9 @@ def test_band_rms_is_the_solver_and_bands_are_iec(tmp_path, local2):
     x = sw.X[0]
     sys_ = load_system().with_overrides({"vehicle.primary.c": x[0], "vehicle.secondary.k": x[1]})
     res = solve(sys_, speed_kmh=x[2], f=f)
+    # the sweep solves with the compiled chain (engine="compiled"), bit for bit
+    fast = solve(sys_, speed_kmh=x[2], f=f, engine="compiled")
+    assert np.array_equal(rms[0], np.sqrt(np.stack([fast.psd(c) for c in sw.model["channels"]]) @ W.T))
     dense = solve(sys_, speed_kmh=x[2], f=np.geomspace(0.5, 100.0, 4000))
     for c, name in enumerate(sw.model["channels"]):
         np.testing.assert_allclose(rms[0, c], np.sqrt(W @ res.psd(name)), rtol=1e-12)
