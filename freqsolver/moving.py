@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import special
@@ -106,7 +106,7 @@ class KappaQuadrature:
 
     per_zone: object = "auto"
     zones: object = "auto"
-    tol: float = 1e-6
+    tol: float = 3e-8
 
     def __post_init__(self):
         if not (self.per_zone == "auto" or (isinstance(self.per_zone, (int, np.integer)) and self.per_zone >= 8)):
@@ -120,7 +120,11 @@ class KappaQuadrature:
 #: candidate wavenumber steps [rad/m] for ``per_zone="auto"``, each checked against a 3x finer
 #: nested grid: 0.0727 (144 nodes per zone at l = 0.6 m) down by 2/3 per step. The step, not the
 #: count per zone, is what the integrand needs: its peaks are ~1 rad/m wide whatever l is.
-_STEPS = tuple(2 * math.pi / (0.6 * 144) * (2 / 3) ** k for k in range(10))
+_STEPS = tuple(2 * math.pi / (0.6 * 144) * (2 / 3) ** k for k in range(-2, 10))
+
+#: frequencies (of the requested grid, spread evenly in its |omega| order) on which ``per_zone="auto"``
+#: probes the step; every other frequency takes the finer grid of the two probes around it
+_N_PROBES = 32
 
 
 def _nodes(l: float, per_zone: int, zones: int) -> tuple[np.ndarray, float]:
@@ -247,6 +251,26 @@ def _tail_kappa4(K: float, b: float) -> complex:
     return J if b > 0 else J.conjugate()
 
 
+#: wavenumber [rad/m] of the subtracted kernel ``T = 1/(EI (kappa^4 + c^4))`` (see :func:`_sub_kernel_ft`):
+#: its response ``exp(-c |x|/sqrt 2)`` decays faster than the track's slowest (the 1.2 /m quasi-static bowl
+#: of the baseline), so subtracting it adds no aliasing; its tail beyond the grid, ``c^4/(EI kappa^8)``, is
+#: integrated analytically.
+_SUB_C = 3.0
+
+
+def _sub_kernel_ft(b: float, EI: float, c: float = _SUB_C) -> float:
+    """``(1/2 pi) int exp(i kappa b) / (EI (kappa^4 + c^4)) dkappa`` over the whole line [m/N].
+
+    Closed form ``exp(-a) (cos a + sin a) / (2 sqrt 2 EI c^3)``, ``a = c |b| / sqrt 2`` (residues at
+    ``c exp(i pi/4)``, ``c exp(3 i pi/4)``). Subtracting ``T`` from the point term on the grid
+    leaves a remainder of order ``kappa^-6`` at the grid's edges: the midpoint rule's
+    Euler-Maclaurin end error ``h^2 f'/24``, with ``f = exp(i kappa b)/(EI kappa^4)`` cut there,
+    went with it (it was 1.7e-7 of the point receptance at b = 20 m, h = 0.18 rad/m).
+    """
+    a = c * abs(b) / math.sqrt(2.0)
+    return math.exp(-a) * (math.cos(a) + math.sin(a)) / (2.0 * math.sqrt(2.0) * EI * c**3)
+
+
 @functools.lru_cache(maxsize=4096)
 def _tail_cached(K: float, b: float) -> complex:
     """:func:`_tail_kappa4`, memoised: a solve asks for the same few (K, b) in every quadrature."""
@@ -277,6 +301,40 @@ def _tail_power(K: float, b: float, n: int) -> complex:
             k += 1
         J = 1j * e * x**-n * acc
     J *= abs(b) ** (n - 1)
+    return J if b > 0 else J.conjugate()
+
+
+@functools.lru_cache(maxsize=4096)
+def _tail_kappa8(K: float, b: float) -> complex:
+    """``int_K^inf exp(i b kappa) kappa^-8 dkappa`` for K > 0 (the tail of the subtracted kernel).
+
+    Not by :func:`_tail_power`'s upward recursion: for n = 8 it amplifies round-off by
+    ~x^7/7! (at x = |b| K = 52 the result was wrong in sign). Asymptotic series
+    ``i exp(i x) x^-8 sum_k (-i)^k (8)_k x^-k`` to its smallest term for ``x >= 40`` (relative
+    error < 3e-9), scipy's Fourier quadrature (QAWF) below; the term is at most
+    ``c^4 / (7 EI K^7)``, ~1e-9 of the point receptance at the default grid.
+    """
+    K, b = float(K), float(b)
+    if b == 0.0:
+        return 1.0 / (7.0 * K**7)
+    x = abs(b) * K
+    if x >= 40.0:
+        term, acc, k = 1.0 + 0j, 0j, 0
+        while True:
+            nxt = term * (-1j) * (8 + k) / x
+            acc += term
+            k += 1
+            if abs(nxt) >= abs(term) or abs(nxt) < 1e-17:
+                break
+            term = nxt
+        J = 1j * complex(math.cos(x), math.sin(x)) * x**-8 * acc * abs(b) ** 7
+    else:
+        from scipy import integrate
+
+        f = lambda u: u**-8  # noqa: E731
+        re = integrate.quad(f, K, np.inf, weight="cos", wvar=abs(b))[0]
+        im = integrate.quad(f, K, np.inf, weight="sin", wvar=abs(b))[0]
+        J = complex(re, im)
     return J if b > 0 else J.conjugate()
 
 
@@ -654,6 +712,9 @@ class MovingTrack:
             coarse = np.zeros((npair, nb, nf), dtype=complex)
             outs.append((coarse, 3.0 * W[:, 1::3], slice(1, None, 3)))
         sp = self.track.support
+        # Euler-Bernoulli point terms: T(kappa_n) = 1/(EI (kappa_n^4 + c^4)) subtracted on the grid
+        sub = (None if self.kernel is not None else
+               {n: 1.0 / (self.EI * ((kap + n * z) ** 4 + _SUB_C**4)) for n in loads})
         kv = kap[:, None] * self.v
         nk = kap.size
         # numpy, not numba: a fused numba kernel of these same forms (numba 0.68.1) measured 0.236 s against
@@ -694,6 +755,8 @@ class MovingTrack:
                         Ua[idx] = -ksl[idx] / (D[n][idx] * Qs)
                     elif n == s_:
                         Ua[idx] = -ksl[idx] / (Qs * D[p][idx])
+                if p == n and sub is not None:
+                    Ua -= sub[n][:, None]  # the whole-line integral of T is added below
                 U[:, a] = Ua
             # (nr, nk) x (nk, 2 nup nc) by einsum, not BLAS: a threaded zgemm/dgemm of these small blocks
             # took 0.5-3 s instead of ~5 ms per solve when the machine was loaded (OpenBLAS threads spinning)
@@ -726,10 +789,13 @@ class MovingTrack:
                         res[a, ib, :] += t / (2 * math.pi) * np.exp(-1j * n * z * bb)
                 continue
             for ib, bb in enumerate(b):
-                t = _tail_cached(hi, bb) + _tail_cached(-lo, -bb)  # int_{-inf}^{lo} = int_{|lo|}^inf e^{-i b u}
-                # in true kappa the integrand is exp(i kappa b)/(EI kappa^4); the grid carries exp(i kappa~ b)
+                # beyond the window U - T = 1/(EI kappa^4) - T + O(kappa^-6) = c^4/(EI kappa^8) + O(kappa^-6, kappa^-12)
+                # (U's own kappa^-6 .. -8 neglected as before); int_{-inf}^{lo} = int_{|lo|}^inf e^{-i b u}
+                t = _SUB_C**4 * (_tail_kappa8(hi, bb) + _tail_kappa8(-lo, -bb))
+                # in true kappa the integrand is exp(i kappa b) (...); the grid carries exp(i kappa~ b)
+                t = t / (2 * math.pi * self.EI) + _sub_kernel_ft(bb, self.EI)
                 for res, _, _ in outs:  # the same window for the nested grid
-                    res[a, ib, :] += t / (2 * math.pi * self.EI) * np.exp(-1j * n * z * bb)
+                    res[a, ib, :] += t * np.exp(-1j * n * z * bb)
         return [res for res, _, _ in outs]
 
     def alpha(self, omega, a: float, b: float, m_max: int, chunk: int = 64, per_zone: int = 216,
@@ -814,22 +880,46 @@ class MovingTrack:
             return float(np.max(np.abs(Ia - Ib) / ref))
 
         if self.quad.per_zone == "auto":
-            sub = omega[np.unique(np.linspace(0, omega.size - 1, min(24, omega.size)).round().astype(int))]
-            for hstep in _STEPS:
-                P = int(math.ceil(z / hstep))
-                # the P grid's midpoints are every third of the 3P grid's: one evaluation gives both
-                fine, coarse = self._integrals(sub, pairs, bvals, chunk, 3 * P, zones, nested=True)
-                err = rel_err(coarse, fine)
-                if err < self.quad.tol:
+            # a grid per frequency: the step the integrand needs varies 3x over 0.2-100 Hz (its peaks sharpen
+            # where the Doppler-shifted track waves propagate: at 250 km/h 64 nodes per zone reach 1e-8 below
+            # 20 Hz, 216 are needed near 72 Hz). Probed at _N_PROBES of the frequencies, all of them climbing the
+            # candidate steps together (the coarse ones cost little); each other frequency takes the finer of
+            # the grids of the two probes around it in |omega|
+            nf = omega.size
+            I = np.zeros((len(pairs), bvals.size, nf), dtype=complex)
+            order = np.argsort(np.abs(omega), kind="stable")
+            pos = np.unique(np.linspace(0, nf - 1, min(_N_PROBES, nf)).round().astype(int))  # in sorted order
+            cands = [int(math.ceil(z / hstep)) for hstep in _STEPS]
+            level = np.full(pos.size, -1)
+            perr = np.zeros(pos.size)
+            for k, Pk in enumerate(cands):
+                todo = np.nonzero(level < 0)[0]
+                if todo.size == 0:
                     break
-            else:
+                # the Pk grid's midpoints are every third of the 3 Pk grid's: one evaluation gives both
+                fine, coarse = self._integrals(omega[order[pos[todo]]], pairs, bvals, chunk, 3 * Pk, zones, nested=True)
+                ref = np.max(np.abs(fine[[a * nh + a for a in range(nh)]]), axis=(0, 1))  # point terms
+                e = np.max(np.abs(coarse - fine) / ref, axis=(0, 1))
+                ok = e < self.quad.tol
+                level[todo[ok]], perr[todo[ok]] = k, e[ok]
+                I[:, :, order[pos[todo[ok]]]] = coarse[:, :, ok]  # the probe's own value on its grid
+            if np.any(level < 0):
                 raise ModelInputError("quadrature.tol", self.quad.tol,
-                                      f"not reached by the wavenumber quadrature (error {err:.1e} with step "
-                                      f"{z / P:.2e} rad/m at {self.v * 3.6:.0f} km/h); raise tol or lower the speed")
+                                      f"not reached by the wavenumber quadrature (error {np.max(e):.1e} with step "
+                                      f"{z / Pk:.2e} rad/m at {self.v * 3.6:.0f} km/h); raise tol or lower the speed")
+            # sorted position i lies between probes pos[r - 1] <= i <= pos[r]
+            r = np.searchsorted(pos, np.arange(nf))
+            kf = np.maximum(level[np.maximum(r - 1, 0)], level[np.minimum(r, pos.size - 1)])
+            kf[pos] = -1  # done
+            for k in np.unique(kf[kf >= 0]):
+                sel = order[kf == k]
+                I[:, :, sel] = integrals(omega[sel], cands[k])
+            self.per_zone, self.zones, self.quadrature_error = cands[int(level.max())], zones, float(perr.max())
+            I = I.reshape(nh, nh, bvals.size, -1)
         else:
-            P, err = int(self.quad.per_zone), None
-        self.per_zone, self.zones, self.quadrature_error = P, zones, err
-        I = integrals(omega, P).reshape(nh, nh, bvals.size, -1)
+            P = int(self.quad.per_zone)
+            self.per_zone, self.zones, self.quadrature_error = P, zones, None
+            I = integrals(omega, P).reshape(nh, nh, bvals.size, -1)
         z = 2 * math.pi / self.l
         nf = omega.size
         A = np.zeros((nh * nw, nh * nw, nf), dtype=complex)
@@ -1175,11 +1265,18 @@ def solve_moving(system: System, speed: float, f: np.ndarray, *, coupling: str =
     spec = spectrum if spectrum is not None else spectrum_from_params(system.irregularity)
     X = system.wheel_positions()
     quad = quadrature or KappaQuadrature()
-    mt = MovingTrack(system.track, vt, quad) if track_cache is None else _CachedTrack(system.track, vt, quad, track_cache)
+
+    def track(q):
+        return MovingTrack(system.track, vt, q) if track_cache is None else _CachedTrack(system.track, vt, q, track_cache)
+
+    mt = track(quad)
+    # the N choice compares spectra at rtol: its quadrature needs only rtol/1000 (1e-6 at the default; the
+    # measured N = 0 -> 1 change of the baseline, 4.1e-6, moved by 1.3e-8 against the 3e-8 grid)
+    mt_pilot = track(replace(quad, tol=max(quad.tol, 1e-3 * rtol))) if n_harmonics == "auto" else mt
     f_s = vt / system.track.l
     nw = len(X)
 
-    def solve_at(fo, N):
+    def solve_at(fo, N, mt=mt):
         nu, sign = _input_grid(fo, f_s, N)
         om = 2 * np.pi * nu.ravel()
         hs = harmonic_balance(system, mt, om, speed, X, N, coupling, contact_stiffness=contact_stiffness)
@@ -1195,7 +1292,7 @@ def solve_moving(system: System, speed: float, f: np.ndarray, *, coupling: str =
         sub = f[np.unique(np.linspace(0, f.size - 1, min(64, f.size)).round().astype(int))]
 
         def evaluate(N):
-            parts, _, S = solve_at(sub, N)
+            parts, _, S = solve_at(sub, N, mt_pilot)
             Ys = _base_rows(parts, _INDEX, nw)
             keep = ~np.isnan(Ys[:, 0, 0])
             return np.sum(np.abs(Ys[keep]) ** 2 * S[None], axis=1)
