@@ -173,18 +173,26 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
     # half angles: beta l / 2 from omega' alone, kappa l / 2 from kappa alone (broadcast, computed once each)
     hb = np.sqrt(np.abs(omega_p)) * (0.5 * l * (m / EI) ** 0.25)
     hk = 0.5 * l * kappa
-    sk, ck = np.sin(hk), np.cos(hk)
-    sb, cb = np.sin(hb), np.cos(hb)
+    sk = np.sin(hk)
+    # sin and cos of beta l / 2 from t = tan(beta l / 4): numpy's float64 tan is vectorised, its sin and cos
+    # are not here (numpy 2.4, AVX-512: 3 against 15-19 ns per value, measured), and they are the
+    # largest cost of the moving-frame quadrature; the results agree to a few ulp
+    th = hb * 0.5
+    np.tan(th, out=th)
+    t2 = th * th
+    q = t2 + 1.0
+    sb = th * 2.0
+    sb /= q  # sin(beta l / 2)
+    sbcb = 1.0 - t2
+    sbcb *= sb
+    sbcb /= q  # sin(beta l / 2) cos(beta l / 2)
     shb = np.sinh(hb)
-    # cos(beta l) - cos(kappa l) = -2 sin((b+k)/2) sin((b-k)/2); near its zeros the relative error
+    # cos(beta l) - cos(kappa l) = -2 (sin^2(beta l/2) - sin^2(kappa l/2)); near its zeros the relative error
     # of this difference is immaterial: those nodes are recomputed by _near_roots
-    # in-place forms of c1 = -2 ((sb ck)^2 - (cb sk)^2), c2 = 2 (shb^2 + sk^2) = cosh(beta l) - cos(kappa l) and
-    # out = (sb cb / c1 - shb sqrt(1 + shb^2) / c2) / (2 EI beta^3): the same operations in the same order
-    c1 = sb * ck
-    c1 *= c1
-    t = cb * sk
-    t *= t
-    c1 -= t
+    # in-place forms of c1 = -2 (sb - sk) (sb + sk), c2 = 2 (shb^2 + sk^2) = cosh(beta l) - cos(kappa l) and
+    # out = (sb cb / c1 - shb sqrt(1 + shb^2) / c2) / (2 EI beta^3)
+    c1 = sb - sk
+    c1 *= sb + sk
     c1 *= -2.0
     sh2 = shb * shb
     c2 = sh2 + sk * sk
@@ -192,10 +200,10 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
     beta = hb * 2.0
     beta /= l
     beta3 = beta * beta
-    beta3 *= beta  # not beta ** 3, as costly as a sine here; it rounds differently: results move by 2e-12
+    beta3 *= beta  # not beta ** 3, as costly as a sine here
     beta3 *= 2.0 * EI
     with np.errstate(divide="ignore", invalid="ignore"):
-        out = sb * cb
+        out = sbcb
         out /= c1
         t = sh2
         t += 1.0
@@ -305,35 +313,34 @@ def _tail_power(K: float, b: float, n: int) -> complex:
 
 
 @functools.lru_cache(maxsize=4096)
-def _tail_kappa8(K: float, b: float) -> complex:
-    """``int_K^inf exp(i b kappa) kappa^-8 dkappa`` for K > 0 (the tail of the subtracted kernel).
+def _tail_high(K: float, b: float, n: int) -> complex:
+    """``int_K^inf exp(i b kappa) kappa^-n dkappa`` for K > 0 and 6 <= n <= 8 (the far-field remainder's tail).
 
     Not by :func:`_tail_power`'s upward recursion: for n = 8 it amplifies round-off by
     ~x^7/7! (at x = |b| K = 52 the result was wrong in sign). Asymptotic series
-    ``i exp(i x) x^-8 sum_k (-i)^k (8)_k x^-k`` to its smallest term for ``x >= 40`` (relative
-    error < 3e-9), scipy's Fourier quadrature (QAWF) below; the term is at most
-    ``c^4 / (7 EI K^7)``, ~1e-9 of the point receptance at the default grid.
+    ``i exp(i x) x^-n sum_k (-i)^k (n)_k x^-k`` to its smallest term for ``x >= 40`` (that term
+    is < 3e-9 of the sum), scipy's Fourier quadrature (QAWF) below. These tails are at most
+    ~1e-7 of the point receptance (baseline, 2 zones), so either error is immaterial.
     """
     K, b = float(K), float(b)
     if b == 0.0:
-        return 1.0 / (7.0 * K**7)
+        return 1.0 / ((n - 1) * K ** (n - 1))
     x = abs(b) * K
     if x >= 40.0:
         term, acc, k = 1.0 + 0j, 0j, 0
         while True:
-            nxt = term * (-1j) * (8 + k) / x
             acc += term
+            nxt = term * (-1j) * (n + k) / x
             k += 1
-            if abs(nxt) >= abs(term) or abs(nxt) < 1e-17:
+            if abs(nxt) >= abs(term) or abs(nxt) < 1e-17 * abs(acc):
                 break
             term = nxt
-        J = 1j * complex(math.cos(x), math.sin(x)) * x**-8 * acc * abs(b) ** 7
+        J = 1j * complex(math.cos(x), math.sin(x)) * x**-n * acc * abs(b) ** (n - 1)
     else:
         from scipy import integrate
 
-        f = lambda u: u**-8  # noqa: E731
-        re = integrate.quad(f, K, np.inf, weight="cos", wvar=abs(b))[0]
-        im = integrate.quad(f, K, np.inf, weight="sin", wvar=abs(b))[0]
+        re = integrate.quad(lambda u: u**-n, K, np.inf, weight="cos", wvar=abs(b))[0]
+        im = integrate.quad(lambda u: u**-n, K, np.inf, weight="sin", wvar=abs(b))[0]
         J = complex(re, im)
     return J if b > 0 else J.conjugate()
 
@@ -788,12 +795,19 @@ class MovingTrack:
                     for res, _, _ in outs:
                         res[a, ib, :] += t / (2 * math.pi) * np.exp(-1j * n * z * bb)
                 continue
+            # beyond the window, U - T = sum_q e_q kappa^-q, q = 6, 7, 8 (the Laurent series of 1/D, D = EI kappa^4
+            # - m (w_n - kappa v)^2 at the true kappa, w_n = omega + n omega_s, less T's c^4/(EI kappa^8)), plus the
+            # support part ~ (k_s/l)/(EI^2 kappa^8 P), neglected: ~2e-9 at 2 zones (it is ~3e-7 at 1 zone, baseline).
+            # With e_6..e_8 the 2-zone window's cut fell from 4.6e-8 to <1e-8 at 400 km/h (measured against 6 zones)
+            EI, mm, vv = self.EI, self.m, self.v
+            wn = omega + n * z * vv
+            ecoef = {6: np.full_like(wn, mm * vv**2 / EI**2), 7: -2 * mm * wn * vv / EI**2,
+                     8: (mm * wn**2 / EI + (mm * vv**2 / EI) ** 2 + _SUB_C**4) / EI}
             for ib, bb in enumerate(b):
-                # beyond the window U - T = 1/(EI kappa^4) - T + O(kappa^-6) = c^4/(EI kappa^8) + O(kappa^-6, kappa^-12)
-                # (U's own kappa^-6 .. -8 neglected as before); int_{-inf}^{lo} = int_{|lo|}^inf e^{-i b u}
-                t = _SUB_C**4 * (_tail_kappa8(hi, bb) + _tail_kappa8(-lo, -bb))
+                # int_{-inf}^{lo} kappa^-q e^{i kappa b} = (-1)^q int_{|lo|}^inf u^-q e^{-i b u}
+                t = sum(e * (_tail_high(hi, bb, q) + (-1) ** q * _tail_high(-lo, -bb, q)) for q, e in ecoef.items())
                 # in true kappa the integrand is exp(i kappa b) (...); the grid carries exp(i kappa~ b)
-                t = t / (2 * math.pi * self.EI) + _sub_kernel_ft(bb, self.EI)
+                t = t / (2 * math.pi) + _sub_kernel_ft(bb, EI)
                 for res, _, _ in outs:  # the same window for the nested grid
                     res[a, ib, :] += t * np.exp(-1j * n * z * bb)
         return [res for res, _, _ in outs]
