@@ -788,10 +788,14 @@ class MovingTrack:
             if self.kernel is not None:
                 # Timoshenko: 1/D = sum_j e_j kappa^-(j+2), e_j of the true omega' = (omega + n omega_s) - kappa v
                 # (kappa^-2 from the shear term); int_{-inf}^{lo} kappa^-q = (-1)^q int_{|lo|}^inf e^{-i b u} u^-q
-                e = self.kernel.tail_coefficients(omega + n * z * self.v, self.v)
+                # to kappa^-8 as the Euler-Bernoulli tail (kappa^-6..-8 by _tail_high: the recursion is unstable there)
+                e = self.kernel.tail_coefficients(omega + n * z * self.v, self.v, n_terms=7)
+
+                def J(K, bq, q):
+                    return _tail_power_cached(K, bq, q) if q < 6 else _tail_high(K, bq, q)
+
                 for ib, bb in enumerate(b):
-                    t = sum(e[j] * (_tail_power_cached(hi, bb, j + 2) + (-1) ** j * _tail_power_cached(-lo, -bb, j + 2))
-                            for j in range(e.shape[0]))
+                    t = sum(e[j] * (J(hi, bb, j + 2) + (-1) ** j * J(-lo, -bb, j + 2)) for j in range(e.shape[0]))
                     for res, _, _ in outs:
                         res[a, ib, :] += t / (2 * math.pi) * np.exp(-1j * n * z * bb)
                 continue

@@ -76,7 +76,8 @@ def test_euler_bernoulli_limit_moving_receptances(tim):
 
     The Euler-Bernoulli rule subtracts ``1/(EI (kappa^4 + c^4))`` (integrated in closed form), so its
     integrand is ~0 at the grid's edges; the Timoshenko rule cuts ``exp(i kappa b)/D`` there, and the
-    midpoint rule's Euler-Maclaurin end term ``h^2 (f'(K) - f'(-K))/24`` remains: the difference must
+    midpoint rule's Euler-Maclaurin end term ``h^2 (f'(K) - f'(-K))/24`` remains (both add the
+    Laurent tail beyond the window to kappa^-8, which agree in the limit): the difference must
     fall as h^2 (ratio 4 from 216 to 432 nodes per zone; measured 1.07e-8 and 2.63e-9 of the largest,
     ratio 4.08) and stay below the default tolerance 3e-8. (Before the subtraction the two rules agreed
     to 1.1e-12: the lattice sums agree to round-off, the kappa^-2, -3 tail terms vanish.)"""
