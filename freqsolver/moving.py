@@ -107,6 +107,7 @@ class KappaQuadrature:
     per_zone: object = "auto"
     zones: object = "auto"
     tol: float = 3e-8
+    interpolate: bool = True
 
     def __post_init__(self):
         if not (self.per_zone == "auto" or (isinstance(self.per_zone, (int, np.integer)) and self.per_zone >= 8)):
@@ -121,6 +122,19 @@ class KappaQuadrature:
 #: nested grid: 0.0727 (144 nodes per zone at l = 0.6 m) down by 2/3 per step. The step, not the
 #: count per zone, is what the integrand needs: its peaks are ~1 rad/m wide whatever l is.
 _STEPS = tuple(2 * math.pi / (0.6 * 144) * (2 / 3) ** k for k in range(-2, 10))
+
+#: frequency interpolation of the receptances (:meth:`MovingTrack._interpolated`): the variable is
+#: ``asinh(omega / _INTERP_WC)``, its node spacing ``_INTERP_DT``; tried for requests of at least
+#: ``_INTERP_MIN`` frequencies. Baseline, 250 km/h: the demodulated integrals interpolate to 5e-10 over
+#: 0.2-20 Hz with 96 nodes over 0.2-100 Hz (spacing 0.038), to 4e-4 above 20 Hz (measured).
+_INTERP_WC = 2 * math.pi * 5.0
+_INTERP_DT = 0.04
+_INTERP_MIN = 256
+
+#: frequencies of the output grid on which ``n_harmonics="auto"`` compares N and N + 1. 32, not 64:
+#: the baseline's N = 0 -> 1 change at 50-500 km/h (3.5e-6 .. 1.0e-5, rtol 1e-3) moved by < 11 % and
+#: the choice not at all, for half the pilots' cost (measured)
+N_PILOT = 32
 
 #: frequencies (of the requested grid, spread evenly in its |omega| order) on which ``per_zone="auto"``
 #: probes the step; every other frequency takes the finer grid of the two probes around it
@@ -849,6 +863,59 @@ class MovingTrack:
         z = 2 * math.pi / self.l
         return np.stack([np.exp(1j * z * m * (a + b)) * I[i] for i, m in enumerate(ms)])
 
+    def _interpolated(self, omega, pairs, bvals, chunk: int, P: int, zones: int, nh: int):
+        """Integrals at ``omega`` (> 0, rad/s) by interpolation in frequency where it is proven to ``tol``.
+
+        The integrals times ``exp(-i omega b / v)`` (the phase of the quasi-static peak at ``kappa = omega/v``,
+        which the cross terms at ``b`` = 15-20 m otherwise carry through ~20 rad over 0.2-20 Hz) are
+        interpolated by a quintic spline in ``t = asinh(omega / omega_c)`` (log-like above ``omega_c``,
+        linear below) on nodes ``_INTERP_DT`` apart, computed on the P grid. The spline of these nodes is
+        checked against direct values at every interval's midpoint; an interval is accepted when the
+        check passes there and at the two intervals on either side, and its frequencies are read from the
+        spline of nodes and midpoints together (half the step: ~64x below the checked error for a quintic).
+
+        Returns
+        -------
+        val : ndarray, shape (npair, nb, n_ok), complex
+            The integrals at the accepted frequencies.
+        ok : ndarray of bool, shape (nf,)
+            Accepted frequencies.
+        err : float
+            Largest checked error (relative to the point receptance) of the accepted intervals.
+        """
+        from scipy.interpolate import make_interp_spline
+
+        t = np.arcsinh(omega / _INTERP_WC)
+        n = int(math.ceil((t.max() - t.min()) / _INTERP_DT))
+        none = (np.zeros((len(pairs), bvals.size, 0), dtype=complex), np.zeros(omega.size, bool), 0.0)
+        if n < 6 or 2 * n + 1 > omega.size / 3:  # too few nodes for the spline, or no saving
+            return none
+        tn = np.linspace(t.min(), t.max(), n + 1)
+        tm = 0.5 * (tn[1:] + tn[:-1])
+        both = np.concatenate([tn, tm])
+        wb = _INTERP_WC * np.sinh(both)
+        demod = np.exp(-1j * np.outer(bvals, wb) / self.v) if self.v > 0 else np.ones((bvals.size, wb.size))
+        Ib = self.coefficients(wb, pairs, bvals, chunk=chunk, per_zone=P, zones=zones)
+        ref = np.max(np.abs(Ib[[a * nh + a for a in range(nh)]]), axis=(0, 1))[n + 1:]  # point terms at the midpoints
+        Jb = Ib * demod[None]
+        Jn, Jm = Jb[:, :, :n + 1], Jb[:, :, n + 1:]
+        coarse = make_interp_spline(tn, Jn.reshape(-1, n + 1).T, k=5)(tm).T.reshape(Jm.shape)
+        e = np.max(np.abs(coarse - Jm), axis=(0, 1)) / ref  # (n,)
+        good = e < self.quad.tol
+        acc = good.copy()
+        for d in (1, 2):  # the spline's error spreads to neighbours: demand the checks around too
+            acc[d:] &= good[:-d]
+            acc[:-d] &= good[d:]
+        if not np.any(acc):
+            return none
+        idx = np.clip(np.searchsorted(tn, t, side="right") - 1, 0, n - 1)  # interval of each frequency
+        ok = acc[idx]
+        ta = np.concatenate([tn, tm])
+        o = np.argsort(ta)
+        fine = make_interp_spline(ta[o], Jb.reshape(-1, 2 * n + 1)[:, o].T, k=5)(t[ok]).T.reshape(Jb.shape[:2] + (-1,))
+        ph = np.exp(1j * np.outer(bvals, omega[ok]) / self.v) if self.v > 0 else 1.0
+        return fine * ph[None], ok, float(np.max(e[acc]))
+
     def receptances(self, omega, X, n_harmonics: int = 0, coupling: str = "coupled", chunk: int = 64) -> np.ndarray:
         """Harmonic receptance matrix between moving wheels.
 
@@ -929,10 +996,22 @@ class MovingTrack:
             r = np.searchsorted(pos, np.arange(nf))
             kf = np.maximum(level[np.maximum(r - 1, 0)], level[np.minimum(r, pos.size - 1)])
             kf[pos] = -1  # done
+            ierr = 0.0
+            if self.quad.interpolate and nf >= _INTERP_MIN:
+                # the frequencies on the coarsest grid are where the integrand is smoothest (no sharp wave peaks):
+                # there the receptances are smooth in frequency too, tried by interpolation
+                low = kf == kf[kf >= 0].min() if np.any(kf >= 0) else np.zeros(nf, bool)
+                low &= omega[order] > 0
+                if np.any(low):
+                    sel = order[low]
+                    val, ok, ierr = self._interpolated(omega[sel], pairs, bvals, chunk, cands[kf[low][0]], zones, nh)
+                    I[:, :, sel[ok]] = val
+                    kf[np.nonzero(low)[0][ok]] = -1
             for k in np.unique(kf[kf >= 0]):
                 sel = order[kf == k]
                 I[:, :, sel] = integrals(omega[sel], cands[k])
-            self.per_zone, self.zones, self.quadrature_error = cands[int(level.max())], zones, float(perr.max())
+            self.per_zone, self.zones = cands[int(level.max())], zones
+            self.quadrature_error = float(max(perr.max(), ierr))
             I = I.reshape(nh, nh, bvals.size, -1)
         else:
             P = int(self.quad.per_zone)
@@ -1254,7 +1333,7 @@ def solve_moving(system: System, speed: float, f: np.ndarray, *, coupling: str =
         ``S_v(Omega)`` [m^2/(rad/m)].
     n_harmonics : int or "auto"
         N, or chosen as the smallest N whose spectra change by less than ``rtol``
-        from N to N + 1 (on a 64-point subset of the grid).
+        from N to N + 1 (on a subset of the grid: :data:`N_PILOT` points spread evenly by index).
     rtol : float
         Tolerance of the automatic choice.
     quadrature : KappaQuadrature, optional
@@ -1307,7 +1386,7 @@ def solve_moving(system: System, speed: float, f: np.ndarray, *, coupling: str =
         return parts, own, S
 
     if n_harmonics == "auto":
-        sub = f[np.unique(np.linspace(0, f.size - 1, min(64, f.size)).round().astype(int))]
+        sub = f[np.unique(np.linspace(0, f.size - 1, min(N_PILOT, f.size)).round().astype(int))]
 
         def evaluate(N):
             parts, _, S = solve_at(sub, N, mt_pilot)
