@@ -79,29 +79,42 @@ class KappaQuadrature:
     Attributes
     ----------
     per_zone : int or "auto"
-        Nodes per zone of width ``2 pi / l``. ``"auto"`` (default): the
-        smallest of 144, 216, 324, ... whose receptances differ from those of
-        three times as many nodes (a nested grid) by less than ``tol``, checked
-        on up to 24 of the requested frequencies.
+        Nodes per zone of width ``2 pi / l``. ``"auto"`` (default): a grid per
+        frequency, the smallest of 64, 96, 144, 216, 324, ... (steps 0.164 rad/m
+        down by 2/3 at l = 0.6 m) whose receptances differ from those of three
+        times as many nodes (a nested grid) by less than ``tol``, probed on up
+        to 32 of the requested frequencies (:data:`_N_PROBES`); every other
+        frequency takes the finer grid of the two probes around it in ``|omega|``.
+        The largest is reported as :attr:`MovingTrack.per_zone`, each one as
+        :attr:`MovingTrack.per_zone_f`.
     zones : int or "auto"
         Zones on each side of ``kappa = 0`` (the grid covers ``|kappa| < zones 2 pi / l``);
         ``"auto"``: N + 2 for N harmonics (harmonic p draws on wavenumbers near
-        ``-2 pi p / l``; one more zone changes the receptances by < 2e-7); N + 4 for the
-        Timoshenko rail. Beyond the grid the ``1/(EI kappa^4)``
-        tail of the point term is integrated analytically (Timoshenko: its
-        ``kappa^-2 .. kappa^-5`` Laurent terms); the rest falls as
-        ``kappa^-6`` or faster (Timoshenko: the support parts as ``kappa^-4``).
+        ``-2 pi p / l``; the cut changes the receptances by < 1e-8 at 100-400 km/h, measured
+        against 6 zones); N + 4 for the Timoshenko rail. Euler-Bernoulli point terms: the kernel
+        ``1/(EI (kappa^4 + c^4))`` is subtracted on the grid and integrated in closed form, and the
+        remainder's ``kappa^-6 .. kappa^-8`` Laurent terms beyond the grid analytically
+        (Timoshenko: its ``kappa^-2 .. kappa^-8`` terms); the support parts fall as
+        ``kappa^-8`` or faster (Timoshenko: ``kappa^-4``).
     tol : float
         Target error of the receptances relative to the largest point
-        receptance at each frequency.
+        receptance at each frequency. Default 3e-8: what the previous single-grid
+        rule (target 1e-6) reached in fact, by its overshoot and window end error.
+    interpolate : bool
+        With ``per_zone="auto"`` and at least 256 frequencies, read the
+        frequencies of the coarsest grid from a spline in frequency where its
+        checks pass (:meth:`MovingTrack._interpolated`).
 
     Notes
     -----
     The rule converges geometrically for this smooth, damped integrand (its
     error is the aliasing of the response at distance ``2 pi / h`` along the
     track), so the difference to the 3x finer nested grid is the error of the
-    coarse one: it is reported as :attr:`MovingTrack.quadrature_error`.
-    Baseline, 100-300 km/h: 216 nodes per zone (h = 0.048 rad/m) reach 1e-6.
+    coarse one; the largest over the probes (and the interpolation checks) is
+    reported as :attr:`MovingTrack.quadrature_error`. Baseline, 250 km/h: 64
+    nodes per zone (h = 0.164 rad/m: the bogies' 20 m offsets alias below
+    it) up to ~25 Hz, 216 near 72 Hz, where the Doppler-shifted track waves
+    are least damped; 0.2-21.7 Hz interpolated.
     """
 
     per_zone: object = "auto"
@@ -116,10 +129,13 @@ class KappaQuadrature:
             raise ModelInputError("quadrature.zones", self.zones, "must be 'auto' or a whole number >= 1")
         if not (isinstance(self.tol, (int, float)) and 1e-12 <= self.tol <= 1e-2):
             raise ModelInputError("quadrature.tol", self.tol, "must be a number in [1e-12, 1e-2]")
+        if not isinstance(self.interpolate, bool):
+            raise ModelInputError("quadrature.interpolate", self.interpolate, "must be true or false")
 
 
 #: candidate wavenumber steps [rad/m] for ``per_zone="auto"``, each checked against a 3x finer
-#: nested grid: 0.0727 (144 nodes per zone at l = 0.6 m) down by 2/3 per step. The step, not the
+#: nested grid: 0.164 (64 nodes per zone at l = 0.6 m) down by 2/3 per step (coarser ones failed
+#: 3e-8 at every frequency of the baseline: 48 nodes per zone gave 1e-4, the bogies' offsets aliasing). The step, not the
 #: count per zone, is what the integrand needs: its peaks are ~1 rad/m wide whatever l is.
 _STEPS = tuple(2 * math.pi / (0.6 * 144) * (2 / 3) ** k for k in range(-2, 10))
 
@@ -191,8 +207,7 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
     # sin and cos of beta l / 2 from t = tan(beta l / 4): numpy's float64 tan is vectorised, its sin and cos
     # are not here (numpy 2.4, AVX-512: 3 against 15-19 ns per value, measured), and they are the
     # largest cost of the moving-frame quadrature; the results agree to a few ulp
-    th = hb * 0.5
-    np.tan(th, out=th)
+    th = np.tan(hb * 0.5)
     t2 = th * th
     q = t2 + 1.0
     sb = th * 2.0
@@ -674,6 +689,7 @@ class MovingTrack:
         self.per_zone = None  # resolved by the last receptances() call
         self.zones = None
         self.quadrature_error = None  # estimated relative error of the last receptances() call
+        self.per_zone_f = None  # nodes per zone of each frequency of the last call (0: interpolated)
 
     def coefficients(self, omega, pairs, b_values, chunk: int = 64, per_zone: int = 216, zones: int = 3) -> np.ndarray:
         """Integrals ``I[(n, p), b] = (1/2 pi) int dkappa exp(i kappa b) U_{p-n}(kappa + 2 pi n/l, omega - kappa v)``.
@@ -726,7 +742,9 @@ class MovingTrack:
         uidx = np.array([upairs.index((min(pr), max(pr))) for pr in pairs])
         nup = len(upairs)
         loads = sorted({n for n, _ in upairs})
-        kn = {s: (kap + s * z) ** 4 * self.EI for s in used}  # EI kappa_s^4, (nk,)
+        # kappa_s^4 as two squares: numpy's x ** 4 calls pow (1.4 ms of a 6 ms one-frequency call, measured)
+        k4 = {s: np.square(np.square(kap + s * z)) for s in used}
+        kn = {s: k4[s] * self.EI for s in used}  # EI kappa_s^4, (nk,)
         out = np.zeros((npair, nb, nf), dtype=complex)
         outs = [(out, W, slice(None))]
         if nested:
@@ -735,7 +753,7 @@ class MovingTrack:
         sp = self.track.support
         # Euler-Bernoulli point terms: T(kappa_n) = 1/(EI (kappa_n^4 + c^4)) subtracted on the grid
         sub = (None if self.kernel is not None else
-               {n: 1.0 / (self.EI * ((kap + n * z) ** 4 + _SUB_C**4)) for n in loads})
+               {n: 1.0 / (self.EI * (k4[n] + _SUB_C**4)) for n in loads})
         kv = kap[:, None] * self.v
         nk = kap.size
         # numpy, not numba: a fused numba kernel of these same forms (numba 0.68.1) measured 0.236 s against
@@ -973,7 +991,9 @@ class MovingTrack:
             nf = omega.size
             I = np.zeros((len(pairs), bvals.size, nf), dtype=complex)
             order = np.argsort(np.abs(omega), kind="stable")
-            pos = np.unique(np.linspace(0, nf - 1, min(_N_PROBES, nf)).round().astype(int))  # in sorted order
+            # probes cost 3x a frequency per candidate step: for short requests (the N choice's) one in 8
+            npr = min(_N_PROBES, max(8, nf // 8), nf)
+            pos = np.unique(np.linspace(0, nf - 1, npr).round().astype(int))  # in sorted order
             cands = [int(math.ceil(z / hstep)) for hstep in _STEPS]
             level = np.full(pos.size, -1)
             perr = np.zeros(pos.size)
@@ -1007,15 +1027,20 @@ class MovingTrack:
                     val, ok, ierr = self._interpolated(omega[sel], pairs, bvals, chunk, cands[kf[low][0]], zones, nh)
                     I[:, :, sel[ok]] = val
                     kf[np.nonzero(low)[0][ok]] = -1
+            grid = np.zeros(nf, dtype=int)  # nodes per zone of each frequency, 0: interpolated
+            grid[order[pos]] = [cands[k] for k in level]
             for k in np.unique(kf[kf >= 0]):
                 sel = order[kf == k]
                 I[:, :, sel] = integrals(omega[sel], cands[k])
+                grid[sel] = cands[k]
+            self.per_zone_f = grid
             self.per_zone, self.zones = cands[int(level.max())], zones
             self.quadrature_error = float(max(perr.max(), ierr))
             I = I.reshape(nh, nh, bvals.size, -1)
         else:
             P = int(self.quad.per_zone)
             self.per_zone, self.zones, self.quadrature_error = P, zones, None
+            self.per_zone_f = np.full(omega.size, P)
             I = integrals(omega, P).reshape(nh, nh, bvals.size, -1)
         z = 2 * math.pi / self.l
         nf = omega.size

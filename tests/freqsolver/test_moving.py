@@ -10,7 +10,8 @@
 - the Winkler limit (supports 8x closer, 8x softer) against a direct
   numerical Fourier integral of the continuous beam on a viscoelastic
   foundation, toward the critical speed;
-- convergence in N and in the quadrature; front-rear asymmetry; bad input.
+- convergence in N and in the quadrature; the automatic quadrature against Gauss-Legendre panels;
+  front-rear asymmetry; bad input.
 """
 
 from __future__ import annotations
@@ -280,3 +281,69 @@ def test_track_cache_serves_the_same_solution(sysb):
         np.testing.assert_array_equal(c.psd(name), a.psd(name))
         np.testing.assert_array_equal(b.lines(name)[1], a.lines(name)[1])
     assert b.quadrature == a.quadrature and a.quadrature["per_zone"] is not None
+
+
+def _periodic_direct(track, omega: float, v: float, bs, K: float = 60.0, width: float = 0.25) -> np.ndarray:
+    """alpha_0(omega; 0, b) = (1/2 pi) int exp(i kappa b) U_0 dkappa of the periodic track for each b in ``bs``.
+
+    U_0 = (Q - k_s/l)/(D Q), Q = D (1 + k_s g), D = EI kappa^4 - m w'^2, w' = omega - kappa v (the
+    kernel of freqsolver.moving written out; the quadrature is what is independent): on |kappa| < K
+    16-point Gauss-Legendre on panels ``width`` wide, with extra panel edges at the free-beam roots
+    D = 0 (the integrand's peaks are >= 0.1 rad/m wide); beyond K it is exp(i kappa b)/(EI kappa^4)
+    to 1e-5 of itself (m v^2/(EI K^2)), by scipy's Fourier quadrature (QAWF).
+    """
+    EI, m, l = track.rail.EI, track.rail.m, track.l
+    c = math.sqrt(m / EI)
+    roots = []
+    for sgn in (1, -1):  # kappa^2 = +-c (omega - kappa v)
+        roots += [r.real for r in np.roots([1.0, sgn * c * v, -sgn * c * omega]) if abs(r.imag) < 1e-12]
+    edges = np.unique(np.concatenate([np.arange(-K, K + 1e-9, width), [r for r in roots if abs(r) < K]]))
+    x, wq = np.polynomial.legendre.leggauss(16)
+    half = 0.5 * np.diff(edges)
+    k = ((0.5 * (edges[1:] + edges[:-1]))[:, None] + half[:, None] * x[None, :]).ravel()
+    wk = (half[:, None] * wq[None, :]).ravel()
+    wp = omega - k * v
+    ks = support_stiffness(track.support, wp)
+    D = EI * k**4 - m * wp**2
+    Q = D * (1.0 + ks * lattice_sum(k, wp, EI, m, l))
+    U = (Q - ks / l) / (D * Q)
+    out = []
+    for b in bs:
+        tot = np.sum(wk * np.exp(1j * k * b) * U)
+        if b == 0.0:
+            tail = 2.0 / (3.0 * EI * K**3)
+        else:  # the sine parts of +-kappa cancel: int_{|kappa|>K} e^{i kappa b} f = 2 int_K^inf cos(kappa b) f
+            # (the default epsabs, 1.5e-8, exceeds the whole tail: ~1.5e-6 / EI here)
+            tail = 2.0 / EI * integrate.quad(lambda u: u**-4, K, np.inf, weight="cos", wvar=abs(b), epsabs=1e-19)[0]
+        out.append((tot + tail) / (2 * np.pi))
+    return np.array(out)
+
+
+def test_auto_quadrature_against_adaptive_reference(sysb):
+    """The automatic rule (per-frequency grids, the subtracted kernel, frequency interpolation) against
+    an independent quadrature (16-point Gauss-Legendre panels, QUADPACK's QAWF for the tail) on
+    3 frequencies x 3 offsets of a 1000-frequency request at 250 km/h.
+
+    2 Hz is read from the frequency interpolation, 30 Hz from a 96-node-per-zone grid, 72 Hz from the
+    finest (216), where the integrand's peak is sharpest (0.1 rad/m). Each part is checked to
+    tol = 3e-8 of the point receptance (the nested grid, the spline's midpoints), so 2 tol bounds
+    their sum; the reference's own error is <= 3e-11 (checked below). Measured, largest over the
+    offsets: 1.2e-9 / 1.1e-9 / 4.6e-9 (the previous rule, one 216-node grid for all frequencies and a
+    cut kappa^-4 tail: 3.0e-8 / 2.4e-8 / 5.3e-8)."""
+    f = np.geomspace(0.2, 100.0, 1000)
+    picks = [int(np.argmin(np.abs(f - fx))) for fx in (2.0, 30.0, 72.0)]
+    bs = (0.0, 2.5, -17.5)
+    mt = MovingTrack(sysb.track, V250)
+    A = mt.receptances(2 * np.pi * f, np.array([0.0, -2.5, 17.5]), 0)  # b_jk = X_j - X_k: 0, 2.5, -17.5
+    assert [int(mt.per_zone_f[i]) for i in picks] == [0, 96, 216]  # the three paths
+    tol = mt.quad.tol
+    for i in picks:
+        w = 2 * np.pi * f[i]
+        ref = _periodic_direct(sysb.track, w, V250, bs)
+        # the reference against itself on panels half as wide: its own error (measured <= 3e-11: round-off
+        # of the kernel written out next to its free-beam roots), far below tol
+        assert np.max(np.abs(_periodic_direct(sysb.track, w, V250, bs, width=0.125) - ref)) < 1e-9 * abs(ref[0])
+        scale = abs(A[0, 0, i])
+        for (j, k), b, r in zip(((0, 0), (0, 1), (0, 2)), bs, ref):
+            err = abs(A[j, k, i] - r) / scale
+            assert err < 2 * tol, (f[i], b, err, A[j, k, i], r)
