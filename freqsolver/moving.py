@@ -809,7 +809,7 @@ class MovingTrack:
                     elif sgn[ib] < 0:
                         blk = blk - 1j * R[srow[brow[ib]]]
                     res[:, ib, i0:i0 + nc] = blk[uidx]
-        K_lo, K_hi = kap[0] - h / 2, kap[-1] + h / 2
+        K_lo, K_hi = -zones * z, zones * z  # the window exactly (not from the nodes: the tails are cached on it)
         for a, (n, p) in enumerate(pairs):
             if p != n:
                 continue  # the cross terms fall as kappa^-8: no tail worth adding
