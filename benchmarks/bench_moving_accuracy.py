@@ -3,6 +3,7 @@
     python benchmarks/bench_moving_accuracy.py                 # old = git main, 250 km/h
     python benchmarks/bench_moving_accuracy.py --old ebdb866 --speeds 100 250 300
     python benchmarks/bench_moving_accuracy.py --per-channel   # every channel's figures
+    python benchmarks/bench_moving_accuracy.py --rail-model timoshenko
 
 Compares the PSDs of all moving-frame channels (``solve(..., frame="moving")``,
 2000 log-spaced frequencies 0.2-100 Hz, coupled, N = 0: what the baseline's
@@ -17,10 +18,10 @@ automatic choice picks; by
 against two converged references, each run at N = 0 on a fixed grid:
 
 - ``ref_old``: the old code at 864 nodes per zone (h = 0.012 rad/m, 4x the
-  216 that its automatic rule picks) and 4 zones: the plain midpoint rule with
-  the analytic ``kappa^-4`` tail, whose O(h^2) window end error is 16x below
-  the old default's;
-- ``ref_new``: this tree at 648 nodes per zone and 4 zones.
+  216 that its automatic rule picks) and 4 zones (Timoshenko: 6): the plain
+  midpoint rule with the analytic ``kappa^-4`` tail, whose O(h^2) window end
+  error is 16x below the old default's;
+- ``ref_new``: this tree at 648 nodes per zone and 4 zones (Timoshenko: 6).
 
 The two references come from different forms (with and without the subtracted
 kernel), so their difference bounds the reference's own error. Per channel,
@@ -45,7 +46,7 @@ F = np.geomspace(0.2, 100.0, 2000)
 VALLEY = 1e-3  # pointwise errors only where S_ref > VALLEY x peak
 
 
-def worker(out: str, speed_kmh: float, per_zone: str, zones: str, n_harmonics: str) -> None:
+def worker(out: str, speed_kmh: float, per_zone: str, zones: str, n_harmonics: str, rail: str) -> None:
     """Solve with the importable ``freqsolver`` and save the PSDs of every moving channel to ``out``."""
     from freqsolver import load_system
     from freqsolver.moving import KappaQuadrature, solve_moving
@@ -54,15 +55,19 @@ def worker(out: str, speed_kmh: float, per_zone: str, zones: str, n_harmonics: s
     q = KappaQuadrature(per_zone=per_zone if per_zone == "auto" else int(per_zone),
                         zones=zones if zones == "auto" else int(zones))
     N = n_harmonics if n_harmonics == "auto" else int(n_harmonics)
-    r = solve_moving(load_system(), speed_kmh / 3.6, F, n_harmonics=N, quadrature=q)  # solve() minus contact info
+    system = load_system()
+    if rail != "default":
+        system = system.with_overrides({"track.rail_model": rail})
+    r = solve_moving(system, speed_kmh / 3.6, F, n_harmonics=N, quadrature=q)  # solve() minus contact info
     psd = np.array([r.psd(c) for c in MOVING_CHANNELS])
     np.savez(out, psd=psd, channels=np.array(MOVING_CHANNELS), n=r.n_harmonics,
              per_zone=r.quadrature["per_zone"], err=r.quadrature["error"] or np.nan)
 
 
-def run(tree: Path, out: Path, speed: float, per_zone="auto", zones="auto", n="auto") -> dict:
+def run(tree: Path, out: Path, speed: float, per_zone="auto", zones="auto", n="auto", rail="default") -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    subprocess.run([sys.executable, __file__, "--worker", str(out), str(speed), str(per_zone), str(zones), str(n)],
+    subprocess.run([sys.executable, __file__, "--worker", str(out), str(speed), str(per_zone), str(zones), str(n),
+                    rail],
                    check=True, env=env, cwd=str(tree))
     d = np.load(out)
     return {k: d[k] for k in d.files}
@@ -84,11 +89,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--old", default="main", help="git revision of the previous implementation (default main)")
     ap.add_argument("--speeds", type=float, nargs="+", default=[250.0], help="speeds [km/h]")
     ap.add_argument("--per-channel", action="store_true", help="print every channel")
-    ap.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
+    ap.add_argument("--rail-model", default="default", help="track.rail_model override (e.g. timoshenko)")
+    ap.add_argument("--worker", nargs=6, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
-        out, sp, pz, zn, n = args.worker
-        worker(out, float(sp), pz, zn, n)
+        out, sp, pz, zn, n, rail = args.worker
+        worker(out, float(sp), pz, zn, n, rail)
         return 0
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -100,14 +106,16 @@ def main(argv: list[str] | None = None) -> int:
         rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", args.old], check=True,
                              capture_output=True, text=True).stdout.strip()
         for speed in args.speeds:
+            rm = args.rail_model
+            zr = 6 if rm == "timoshenko" else 4  # the Timoshenko default is N + 4 zones
             res = {
-                "old": run(old_tree, tmp / "old.npz", speed),
-                "new": run(ROOT, tmp / "new.npz", speed),
-                "ref_old": run(old_tree, tmp / "ro.npz", speed, 864, 4, 0),
-                "ref_new": run(ROOT, tmp / "rn.npz", speed, 648, 4, 0),
+                "old": run(old_tree, tmp / "old.npz", speed, rail=rm),
+                "new": run(ROOT, tmp / "new.npz", speed, rail=rm),
+                "ref_old": run(old_tree, tmp / "ro.npz", speed, 864, zr, 0, rm),
+                "ref_new": run(ROOT, tmp / "rn.npz", speed, 648, zr, 0, rm),
             }
             ch = res["new"]["channels"]
-            print(f"\n{speed:.0f} km/h, {F.size} f 0.2-100 Hz, {ch.size} channels; old = {args.old} ({rev}); "
+            print(f"\n{speed:.0f} km/h, rail {rm}, {F.size} f 0.2-100 Hz, {ch.size} channels; old = {args.old} ({rev}); "
                   f"N picked: old {int(res['old']['n'])}, new {int(res['new']['n'])}; grids (finest per zone): "
                   f"old {int(res['old']['per_zone'])}, new {int(res['new']['per_zone'])}; estimated error: "
                   f"old {float(res['old']['err']):.1e}, new {float(res['new']['err']):.1e}")

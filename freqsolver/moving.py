@@ -752,8 +752,16 @@ class MovingTrack:
             outs.append((coarse, 3.0 * W[:, 1::3], slice(1, None, 3)))
         sp = self.track.support
         # Euler-Bernoulli point terms: T(kappa_n) = 1/(EI (kappa_n^4 + c^4)) subtracted on the grid
-        sub = (None if self.kernel is not None else
-               {n: 1.0 / (self.EI * (k4[n] + _SUB_C**4)) for n in loads})
+        c2 = _SUB_C**2
+        if self.kernel is None:
+            sub = {n: 1.0 / (self.EI * (k4[n] + c2 * c2)) for n in loads}
+        else:
+            # Timoshenko: T = e0/(kappa^2 + c^2) + a0/(kappa^4 + c^4) matches 1/D's kappa^-2 and kappa^-4 terms
+            # (e0 = 1/(kGA - m v^2); a0 at omega = 0: it varies by 0.3 % to 100 Hz); the remainder starts at
+            # kappa^-3, ~2000x below the cut kappa^-2 term whose end error needed 730 nodes per zone for 3e-8
+            e00 = self.kernel.tail_coefficients(np.zeros(1), self.v, n_terms=3)[:, 0]
+            tim_T = (e00[0], e00[2] + e00[0] * c2)
+            sub = {n: tim_T[0] / (np.square(kap + n * z) + c2) + tim_T[1] / (k4[n] + c2 * c2) for n in loads}
         kv = kap[:, None] * self.v
         nk = kap.size
         # numpy, not numba: a fused numba kernel of these same forms (numba 0.68.1) measured 0.236 s against
@@ -821,15 +829,23 @@ class MovingTrack:
                 # Timoshenko: 1/D = sum_j e_j kappa^-(j+2), e_j of the true omega' = (omega + n omega_s) - kappa v
                 # (kappa^-2 from the shear term); int_{-inf}^{lo} kappa^-q = (-1)^q int_{|lo|}^inf e^{-i b u} u^-q
                 # to kappa^-8 as the Euler-Bernoulli tail (kappa^-6..-8 by _tail_high: the recursion is unstable there)
+                # less T's expansion e0 sum_k (-c^2)^k kappa^(-2-2k) + a0 sum_k (-c^4)^k kappa^(-4-4k)
                 e = self.kernel.tail_coefficients(omega + n * z * self.v, self.v, n_terms=7)
+                e0, a0 = tim_T
+                for j in range(0, 7, 2):
+                    e[j] -= e0 * (-c2) ** (j // 2)
+                for j in range(2, 7, 4):
+                    e[j] -= a0 * (-c2 * c2) ** ((j - 2) // 4)
 
                 def J(K, bq, q):
                     return _tail_power_cached(K, bq, q) if q < 6 else _tail_high(K, bq, q)
 
                 for ib, bb in enumerate(b):
                     t = sum(e[j] * (J(hi, bb, j + 2) + (-1) ** j * J(-lo, -bb, j + 2)) for j in range(e.shape[0]))
+                    # T over the whole line: (1/2 pi) int e^{i kappa b}/(kappa^2 + c^2) = exp(-c |b|)/(2 c)
+                    tw = e0 * math.exp(-_SUB_C * abs(bb)) / (2 * _SUB_C) + _sub_kernel_ft(bb, 1.0 / a0)
                     for res, _, _ in outs:
-                        res[a, ib, :] += t / (2 * math.pi) * np.exp(-1j * n * z * bb)
+                        res[a, ib, :] += (t / (2 * math.pi) + tw) * np.exp(-1j * n * z * bb)
                 continue
             # beyond the window, U - T = sum_q e_q kappa^-q, q = 6, 7, 8 (the Laurent series of 1/D, D = EI kappa^4
             # - m (w_n - kappa v)^2 at the true kappa, w_n = omega + n omega_s, less T's c^4/(EI kappa^8)), plus the

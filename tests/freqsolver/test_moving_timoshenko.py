@@ -72,27 +72,17 @@ def test_kernel_large_kappa_and_tail_coefficients(tim):
 
 def test_euler_bernoulli_limit_moving_receptances(tim):
     """rho -> 0 (kGA -> inf, rhoI -> 0): the Timoshenko kernel's receptances at 250 km/h, N = 1, equal
-    the Euler-Bernoulli ones (same grid) up to the Timoshenko rule's window end error.
-
-    The Euler-Bernoulli rule subtracts ``1/(EI (kappa^4 + c^4))`` (integrated in closed form), so its
-    integrand is ~0 at the grid's edges; the Timoshenko rule cuts ``exp(i kappa b)/D`` there, and the
-    midpoint rule's Euler-Maclaurin end term ``h^2 (f'(K) - f'(-K))/24`` remains (both add the
-    Laurent tail beyond the window to kappa^-8, which agree in the limit): the difference must
-    fall as h^2 (ratio 4 from 216 to 432 nodes per zone; measured 1.07e-8 and 2.63e-9 of the largest,
-    ratio 4.08) and stay below the default tolerance 3e-8. (Before the subtraction the two rules agreed
-    to 1.1e-12: the lattice sums agree to round-off, the kappa^-2, -3 tail terms vanish.)"""
+    the Euler-Bernoulli ones (same grid) to 1e-10 of the largest (measured 2.3e-12: the lattice sums
+    agree to round-off amplified near the poles; the subtracted kernels and Laurent tails agree in the
+    limit, the kappa^-2, -3 terms vanish)."""
     base = load_system().track
     trE = dataclasses.replace(base, rail_model="timoshenko", rail=dataclasses.replace(base.rail, rho=1e-30))
     grid = 2 * np.pi * np.geomspace(1, 200, 12)
     X = np.array([0.3, -2.2, -17.2, -19.7])
-    err = []
-    for P in (216, 432):
-        q = KappaQuadrature(per_zone=P, zones=3)
-        A0 = MovingTrack(base, V250, q).receptances(grid, X, 1)
-        A1 = MovingTrack(trE, V250, q).receptances(grid, X, 1)
-        err.append(np.max(np.abs(A1 - A0)) / np.max(np.abs(A0)))
-    assert err[0] < 3e-8, err
-    assert 3.6 < err[0] / err[1] < 4.4, err
+    q = KappaQuadrature(per_zone=216, zones=3)
+    A0 = MovingTrack(base, V250, q).receptances(grid, X, 1)
+    A1 = MovingTrack(trE, V250, q).receptances(grid, X, 1)
+    assert np.max(np.abs(A1 - A0)) < 1e-10 * np.max(np.abs(A0))
 
 
 @pytest.mark.parametrize("a,b", [(0.0, 0.0), (0.3, 0.0), (0.3, -2.5), (0.1, 2.5)])
