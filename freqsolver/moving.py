@@ -1093,9 +1093,10 @@ class _CachedTrack(MovingTrack):
         def compute():
             A = MovingTrack.receptances(self, omega, X, n_harmonics, coupling, chunk)
             A.flags.writeable = False  # shared between solves
-            return A, self.per_zone, self.zones, self.quadrature_error
+            self.per_zone_f.flags.writeable = False
+            return A, self.per_zone, self.zones, self.quadrature_error, self.per_zone_f
 
-        A, self.per_zone, self.zones, self.quadrature_error = self._cache.memo(key, compute)
+        A, self.per_zone, self.zones, self.quadrature_error, self.per_zone_f = self._cache.memo(key, compute)
         return A
 
 
