@@ -252,7 +252,13 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
         M = 20
         # the terms n = -M..M as rows, summed down the rows: the same order as a loop over n (bitwise)
         nz = (np.arange(-M, M + 1) * z)[:, None]
-        acc = np.add.reduce(1.0 / (EI * (k[None, :] + nz) ** 4 - w2[None, :]), axis=0)
+        t = k[None, :] + nz
+        np.square(t, out=t)
+        np.square(t, out=t)  # kappa_n^4 as two squares (numpy's ** 4 calls pow)
+        t *= EI
+        t -= w2[None, :]
+        np.divide(1.0, t, out=t)
+        acc = np.add.reduce(t, axis=0)
         # remainder sum_{|n|>M} 1/(EI kappa_n^4) ~ 2/(EI z^4) sum_{n>M} n^-4 (kappa/z and beta shifts: O(M^-5))
         tail = 2.0 / (EI * z**4) * (1.0 / (3 * (M + 0.5) ** 3))
         out[small] = (acc + tail) / l
@@ -649,10 +655,17 @@ def _near_roots(D, kn, mw2, kap, wp, ks, EI, m, l, Q, ratio: float = 0.05):
         if not np.any(flag):
             continue
         idx = np.nonzero(flag)
-        ks_ = np.broadcast_to(kap[:, None], Ds.shape)[idx] + s * z
+        ks_ = kap[idx[0]] + s * z
         w2 = mw2[idx]
-        # the terms n != 0 as rows, summed down the rows: the order of a loop over n (bitwise)
-        gr = np.add.reduce(1.0 / (EI * (ks_[None, :] + nz) ** 4 - w2[None, :]), axis=0)
+        # the terms n != 0 as rows, summed down the rows (the order of a loop over n); kappa_n^4 as two
+        # squares: numpy's ** 4 calls pow, 3/4 of this function's time at ~0.3 % of the nodes flagged (measured)
+        t = ks_[None, :] + nz
+        np.square(t, out=t)
+        np.square(t, out=t)
+        t *= EI
+        t -= w2[None, :]
+        np.divide(1.0, t, out=t)
+        gr = np.add.reduce(t, axis=0)
         gr = (gr + 2.0 / (EI * z**4) / (3 * (M + 0.5) ** 3)) / l
         Qs = Ds[idx] * (1.0 + ks[idx] * gr) + ks[idx] / l
         out[s] = (idx, gr, Qs)
