@@ -266,7 +266,8 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
 
 
 def _tail_kappa4(K: float, b: float) -> complex:
-    """``int_K^inf exp(i b kappa) kappa^-4 dkappa`` for K > 0.
+    """``int_K^inf exp(i b kappa) kappa^-4 dkappa`` for K > 0 (the Euler-Bernoulli point term's tail before the
+    subtracted kernel; kept, tested against QAWF, as the n = 4 reference of :func:`_tail_power`).
 
     ``|b|^3 J_4(|b| K)`` with ``J_n(x) = int_x^inf exp(i u) u^-n du``: for
     ``x < 60`` from ``J_1 = -Ci(x) + i (pi/2 - Si(x))`` by the upward recursion
@@ -312,12 +313,6 @@ def _sub_kernel_ft(b: float, EI: float, c: float = _SUB_C) -> float:
     """
     a = c * abs(b) / math.sqrt(2.0)
     return math.exp(-a) * (math.cos(a) + math.sin(a)) / (2.0 * math.sqrt(2.0) * EI * c**3)
-
-
-@functools.lru_cache(maxsize=4096)
-def _tail_cached(K: float, b: float) -> complex:
-    """:func:`_tail_kappa4`, memoised: a solve asks for the same few (K, b) in every quadrature."""
-    return _tail_kappa4(float(K), float(b))
 
 
 def _tail_power(K: float, b: float, n: int) -> complex:
