@@ -955,7 +955,7 @@ class MovingTrack:
         ta = np.concatenate([tn, tm])
         o = np.argsort(ta)
         fine = make_interp_spline(ta[o], Jb.reshape(-1, 2 * n + 1)[:, o].T, k=5)(t[ok]).T.reshape(Jb.shape[:2] + (-1,))
-        ph = np.exp(1j * np.outer(bvals, omega[ok]) / self.v) if self.v > 0 else 1.0
+        ph = np.exp(1j * np.outer(bvals, omega[ok]) / self.v) if self.v > 0 else np.ones((bvals.size, int(ok.sum())))
         return fine * ph[None], ok, float(np.max(e[acc]))
 
     def receptances(self, omega, X, n_harmonics: int = 0, coupling: str = "coupled", chunk: int = 64) -> np.ndarray:
