@@ -50,9 +50,10 @@ class MovingResponse(RandomResponse):
     harmonic_changes : tuple of float
         Relative change of the spectra from N to N + 1 measured when N was chosen.
     quadrature : dict
-        The wavenumber grid used (``per_zone``, ``zones``) and its estimated
-        relative error (``error``, against a 3x finer nested grid; None when the
-        grid was given) and target ``tol``.
+        The wavenumber grid used (``per_zone``: the finest of the per-frequency
+        grids, ``zones``) and its estimated relative error (``error``: the largest
+        against a 3x finer nested grid or of the frequency interpolation's checks;
+        None when the grid was given) and target ``tol``.
     """
 
     frame = "moving"
