@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import special
@@ -79,34 +79,48 @@ class KappaQuadrature:
     Attributes
     ----------
     per_zone : int or "auto"
-        Nodes per zone of width ``2 pi / l``. ``"auto"`` (default): the
-        smallest of 144, 216, 324, ... whose receptances differ from those of
-        three times as many nodes (a nested grid) by less than ``tol``, checked
-        on up to 24 of the requested frequencies.
+        Nodes per zone of width ``2 pi / l``. ``"auto"`` (default): a grid per
+        frequency, the smallest of 64, 96, 144, 216, 324, ... (steps 0.164 rad/m
+        down by 2/3 at l = 0.6 m) whose receptances differ from those of three
+        times as many nodes (a nested grid) by less than ``tol``, probed on up
+        to 32 of the requested frequencies (:data:`_N_PROBES`); every other
+        frequency takes the finer grid of the two probes around it in ``|omega|``.
+        The largest is reported as :attr:`MovingTrack.per_zone`, each one as
+        :attr:`MovingTrack.per_zone_f`.
     zones : int or "auto"
         Zones on each side of ``kappa = 0`` (the grid covers ``|kappa| < zones 2 pi / l``);
         ``"auto"``: N + 2 for N harmonics (harmonic p draws on wavenumbers near
-        ``-2 pi p / l``; one more zone changes the receptances by < 2e-7); N + 4 for the
-        Timoshenko rail. Beyond the grid the ``1/(EI kappa^4)``
-        tail of the point term is integrated analytically (Timoshenko: its
-        ``kappa^-2 .. kappa^-5`` Laurent terms); the rest falls as
-        ``kappa^-6`` or faster (Timoshenko: the support parts as ``kappa^-4``).
+        ``-2 pi p / l``; the cut changes the receptances by < 1e-8 at 100-400 km/h, measured
+        against 6 zones); N + 4 for the Timoshenko rail. Euler-Bernoulli point terms: the kernel
+        ``1/(EI (kappa^4 + c^4))`` is subtracted on the grid and integrated in closed form, and the
+        remainder's ``kappa^-6 .. kappa^-8`` Laurent terms beyond the grid analytically
+        (Timoshenko: its ``kappa^-2 .. kappa^-8`` terms); the support parts fall as
+        ``kappa^-8`` or faster (Timoshenko: ``kappa^-4``).
     tol : float
         Target error of the receptances relative to the largest point
-        receptance at each frequency.
+        receptance at each frequency. Default 3e-8: what the previous single-grid
+        rule (target 1e-6) reached in fact, by its overshoot and window end error.
+    interpolate : bool
+        With ``per_zone="auto"`` and at least 256 frequencies, read the
+        frequencies of the coarsest grid from a spline in frequency where its
+        checks pass (:meth:`MovingTrack._interpolated`).
 
     Notes
     -----
     The rule converges geometrically for this smooth, damped integrand (its
     error is the aliasing of the response at distance ``2 pi / h`` along the
     track), so the difference to the 3x finer nested grid is the error of the
-    coarse one: it is reported as :attr:`MovingTrack.quadrature_error`.
-    Baseline, 100-300 km/h: 216 nodes per zone (h = 0.048 rad/m) reach 1e-6.
+    coarse one; the largest over the probes (and the interpolation checks) is
+    reported as :attr:`MovingTrack.quadrature_error`. Baseline, 250 km/h: 64
+    nodes per zone (h = 0.164 rad/m: the bogies' 20 m offsets alias below
+    it) up to ~25 Hz, 216 near 72 Hz, where the Doppler-shifted track waves
+    are least damped; 0.2-21.7 Hz interpolated.
     """
 
     per_zone: object = "auto"
     zones: object = "auto"
-    tol: float = 1e-6
+    tol: float = 3e-8
+    interpolate: bool = True
 
     def __post_init__(self):
         if not (self.per_zone == "auto" or (isinstance(self.per_zone, (int, np.integer)) and self.per_zone >= 8)):
@@ -115,12 +129,32 @@ class KappaQuadrature:
             raise ModelInputError("quadrature.zones", self.zones, "must be 'auto' or a whole number >= 1")
         if not (isinstance(self.tol, (int, float)) and 1e-12 <= self.tol <= 1e-2):
             raise ModelInputError("quadrature.tol", self.tol, "must be a number in [1e-12, 1e-2]")
+        if not isinstance(self.interpolate, bool):
+            raise ModelInputError("quadrature.interpolate", self.interpolate, "must be true or false")
 
 
 #: candidate wavenumber steps [rad/m] for ``per_zone="auto"``, each checked against a 3x finer
-#: nested grid: 0.0727 (144 nodes per zone at l = 0.6 m) down by 2/3 per step. The step, not the
+#: nested grid: 0.164 (64 nodes per zone at l = 0.6 m) down by 2/3 per step (coarser ones failed
+#: 3e-8 at every frequency of the baseline: 48 nodes per zone gave 1e-4, the bogies' offsets aliasing). The step, not the
 #: count per zone, is what the integrand needs: its peaks are ~1 rad/m wide whatever l is.
-_STEPS = tuple(2 * math.pi / (0.6 * 144) * (2 / 3) ** k for k in range(10))
+_STEPS = tuple(2 * math.pi / (0.6 * 144) * (2 / 3) ** k for k in range(-2, 10))
+
+#: frequency interpolation of the receptances (:meth:`MovingTrack._interpolated`): the variable is
+#: ``asinh(omega / _INTERP_WC)``, its node spacing ``_INTERP_DT``; tried for requests of at least
+#: ``_INTERP_MIN`` frequencies. Baseline, 250 km/h: the demodulated integrals interpolate to 5e-10 over
+#: 0.2-20 Hz with 96 nodes over 0.2-100 Hz (spacing 0.038), to 4e-4 above 20 Hz (measured).
+_INTERP_WC = 2 * math.pi * 5.0
+_INTERP_DT = 0.04
+_INTERP_MIN = 256
+
+#: frequencies of the output grid on which ``n_harmonics="auto"`` compares N and N + 1. 32, not 64:
+#: the baseline's N = 0 -> 1 change at 50-500 km/h (3.5e-6 .. 1.0e-5, rtol 1e-3) moved by < 11 % and
+#: the choice not at all, for half the pilots' cost (measured)
+N_PILOT = 32
+
+#: frequencies (of the requested grid, spread evenly in its |omega| order) on which ``per_zone="auto"``
+#: probes the step; every other frequency takes the finer grid of the two probes around it
+_N_PROBES = 32
 
 
 def _nodes(l: float, per_zone: int, zones: int) -> tuple[np.ndarray, float]:
@@ -169,18 +203,25 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
     # half angles: beta l / 2 from omega' alone, kappa l / 2 from kappa alone (broadcast, computed once each)
     hb = np.sqrt(np.abs(omega_p)) * (0.5 * l * (m / EI) ** 0.25)
     hk = 0.5 * l * kappa
-    sk, ck = np.sin(hk), np.cos(hk)
-    sb, cb = np.sin(hb), np.cos(hb)
+    sk = np.sin(hk)
+    # sin and cos of beta l / 2 from t = tan(beta l / 4): numpy's float64 tan is vectorised, its sin and cos
+    # are not here (numpy 2.4, AVX-512: 3 against 15-19 ns per value, measured), and they are the
+    # largest cost of the moving-frame quadrature; the results agree to a few ulp
+    th = np.tan(hb * 0.5)
+    t2 = th * th
+    q = t2 + 1.0
+    sb = th * 2.0
+    sb /= q  # sin(beta l / 2)
+    sbcb = 1.0 - t2
+    sbcb *= sb
+    sbcb /= q  # sin(beta l / 2) cos(beta l / 2)
     shb = np.sinh(hb)
-    # cos(beta l) - cos(kappa l) = -2 sin((b+k)/2) sin((b-k)/2); near its zeros the relative error
+    # cos(beta l) - cos(kappa l) = -2 (sin^2(beta l/2) - sin^2(kappa l/2)); near its zeros the relative error
     # of this difference is immaterial: those nodes are recomputed by _near_roots
-    # in-place forms of c1 = -2 ((sb ck)^2 - (cb sk)^2), c2 = 2 (shb^2 + sk^2) = cosh(beta l) - cos(kappa l) and
-    # out = (sb cb / c1 - shb sqrt(1 + shb^2) / c2) / (2 EI beta^3): the same operations in the same order
-    c1 = sb * ck
-    c1 *= c1
-    t = cb * sk
-    t *= t
-    c1 -= t
+    # in-place forms of c1 = -2 (sb - sk) (sb + sk), c2 = 2 (shb^2 + sk^2) = cosh(beta l) - cos(kappa l) and
+    # out = (sb cb / c1 - shb sqrt(1 + shb^2) / c2) / (2 EI beta^3)
+    c1 = sb - sk
+    c1 *= sb + sk
     c1 *= -2.0
     sh2 = shb * shb
     c2 = sh2 + sk * sk
@@ -188,10 +229,10 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
     beta = hb * 2.0
     beta /= l
     beta3 = beta * beta
-    beta3 *= beta  # not beta ** 3, as costly as a sine here; it rounds differently: results move by 2e-12
+    beta3 *= beta  # not beta ** 3, as costly as a sine here
     beta3 *= 2.0 * EI
     with np.errstate(divide="ignore", invalid="ignore"):
-        out = sb * cb
+        out = sbcb
         out /= c1
         t = sh2
         t += 1.0
@@ -211,7 +252,13 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
         M = 20
         # the terms n = -M..M as rows, summed down the rows: the same order as a loop over n (bitwise)
         nz = (np.arange(-M, M + 1) * z)[:, None]
-        acc = np.add.reduce(1.0 / (EI * (k[None, :] + nz) ** 4 - w2[None, :]), axis=0)
+        t = k[None, :] + nz
+        np.square(t, out=t)
+        np.square(t, out=t)  # kappa_n^4 as two squares (numpy's ** 4 calls pow)
+        t *= EI
+        t -= w2[None, :]
+        np.divide(1.0, t, out=t)
+        acc = np.add.reduce(t, axis=0)
         # remainder sum_{|n|>M} 1/(EI kappa_n^4) ~ 2/(EI z^4) sum_{n>M} n^-4 (kappa/z and beta shifts: O(M^-5))
         tail = 2.0 / (EI * z**4) * (1.0 / (3 * (M + 0.5) ** 3))
         out[small] = (acc + tail) / l
@@ -219,7 +266,8 @@ def lattice_sum(kappa, omega_p, EI: float, m: float, l: float) -> np.ndarray:
 
 
 def _tail_kappa4(K: float, b: float) -> complex:
-    """``int_K^inf exp(i b kappa) kappa^-4 dkappa`` for K > 0.
+    """``int_K^inf exp(i b kappa) kappa^-4 dkappa`` for K > 0 (the Euler-Bernoulli point term's tail before the
+    subtracted kernel; kept, tested against QAWF, as the n = 4 reference of :func:`_tail_power`).
 
     ``|b|^3 J_4(|b| K)`` with ``J_n(x) = int_x^inf exp(i u) u^-n du``: for
     ``x < 60`` from ``J_1 = -Ci(x) + i (pi/2 - Si(x))`` by the upward recursion
@@ -247,10 +295,24 @@ def _tail_kappa4(K: float, b: float) -> complex:
     return J if b > 0 else J.conjugate()
 
 
-@functools.lru_cache(maxsize=4096)
-def _tail_cached(K: float, b: float) -> complex:
-    """:func:`_tail_kappa4`, memoised: a solve asks for the same few (K, b) in every quadrature."""
-    return _tail_kappa4(float(K), float(b))
+#: wavenumber [rad/m] of the subtracted kernel ``T = 1/(EI (kappa^4 + c^4))`` (see :func:`_sub_kernel_ft`):
+#: its response ``exp(-c |x|/sqrt 2)`` decays faster than the track's slowest (the 1.2 /m quasi-static bowl
+#: of the baseline), so subtracting it adds no aliasing; its tail beyond the grid, ``c^4/(EI kappa^8)``, is
+#: integrated analytically.
+_SUB_C = 3.0
+
+
+def _sub_kernel_ft(b: float, EI: float, c: float = _SUB_C) -> float:
+    """``(1/2 pi) int exp(i kappa b) / (EI (kappa^4 + c^4)) dkappa`` over the whole line [m/N].
+
+    Closed form ``exp(-a) (cos a + sin a) / (2 sqrt 2 EI c^3)``, ``a = c |b| / sqrt 2`` (residues at
+    ``c exp(i pi/4)``, ``c exp(3 i pi/4)``). Subtracting ``T`` from the point term on the grid
+    leaves a remainder of order ``kappa^-6`` at the grid's edges: the midpoint rule's
+    Euler-Maclaurin end error ``h^2 f'/24``, with ``f = exp(i kappa b)/(EI kappa^4)`` cut there,
+    went with it (it was 1.7e-7 of the point receptance at b = 20 m, h = 0.18 rad/m).
+    """
+    a = c * abs(b) / math.sqrt(2.0)
+    return math.exp(-a) * (math.cos(a) + math.sin(a)) / (2.0 * math.sqrt(2.0) * EI * c**3)
 
 
 def _tail_power(K: float, b: float, n: int) -> complex:
@@ -277,6 +339,39 @@ def _tail_power(K: float, b: float, n: int) -> complex:
             k += 1
         J = 1j * e * x**-n * acc
     J *= abs(b) ** (n - 1)
+    return J if b > 0 else J.conjugate()
+
+
+@functools.lru_cache(maxsize=4096)
+def _tail_high(K: float, b: float, n: int) -> complex:
+    """``int_K^inf exp(i b kappa) kappa^-n dkappa`` for K > 0 and 6 <= n <= 8 (the far-field remainder's tail).
+
+    Not by :func:`_tail_power`'s upward recursion: for n = 8 it amplifies round-off by
+    ~x^7/7! (at x = |b| K = 52 the result was wrong in sign). Asymptotic series
+    ``i exp(i x) x^-n sum_k (-i)^k (n)_k x^-k`` to its smallest term for ``x >= 40`` (that term
+    is < 3e-9 of the sum), scipy's Fourier quadrature (QAWF) below. These tails are at most
+    ~1e-7 of the point receptance (baseline, 2 zones), so either error is immaterial.
+    """
+    K, b = float(K), float(b)
+    if b == 0.0:
+        return 1.0 / ((n - 1) * K ** (n - 1))
+    x = abs(b) * K
+    if x >= 40.0:
+        term, acc, k = 1.0 + 0j, 0j, 0
+        while True:
+            acc += term
+            nxt = term * (-1j) * (n + k) / x
+            k += 1
+            if abs(nxt) >= abs(term) or abs(nxt) < 1e-17 * abs(acc):
+                break
+            term = nxt
+        J = 1j * complex(math.cos(x), math.sin(x)) * x**-n * acc * abs(b) ** (n - 1)
+    else:
+        from scipy import integrate
+
+        re = integrate.quad(lambda u: u**-n, K, np.inf, weight="cos", wvar=abs(b))[0]
+        im = integrate.quad(lambda u: u**-n, K, np.inf, weight="sin", wvar=abs(b))[0]
+        J = complex(re, im)
     return J if b > 0 else J.conjugate()
 
 
@@ -555,10 +650,17 @@ def _near_roots(D, kn, mw2, kap, wp, ks, EI, m, l, Q, ratio: float = 0.05):
         if not np.any(flag):
             continue
         idx = np.nonzero(flag)
-        ks_ = np.broadcast_to(kap[:, None], Ds.shape)[idx] + s * z
+        ks_ = kap[idx[0]] + s * z
         w2 = mw2[idx]
-        # the terms n != 0 as rows, summed down the rows: the order of a loop over n (bitwise)
-        gr = np.add.reduce(1.0 / (EI * (ks_[None, :] + nz) ** 4 - w2[None, :]), axis=0)
+        # the terms n != 0 as rows, summed down the rows (the order of a loop over n); kappa_n^4 as two
+        # squares: numpy's ** 4 calls pow, 3/4 of this function's time at ~0.3 % of the nodes flagged (measured)
+        t = ks_[None, :] + nz
+        np.square(t, out=t)
+        np.square(t, out=t)
+        t *= EI
+        t -= w2[None, :]
+        np.divide(1.0, t, out=t)
+        gr = np.add.reduce(t, axis=0)
         gr = (gr + 2.0 / (EI * z**4) / (3 * (M + 0.5) ** 3)) / l
         Qs = Ds[idx] * (1.0 + ks[idx] * gr) + ks[idx] / l
         out[s] = (idx, gr, Qs)
@@ -595,6 +697,7 @@ class MovingTrack:
         self.per_zone = None  # resolved by the last receptances() call
         self.zones = None
         self.quadrature_error = None  # estimated relative error of the last receptances() call
+        self.per_zone_f = None  # nodes per zone of each frequency of the last call (0: interpolated)
 
     def coefficients(self, omega, pairs, b_values, chunk: int = 64, per_zone: int = 216, zones: int = 3) -> np.ndarray:
         """Integrals ``I[(n, p), b] = (1/2 pi) int dkappa exp(i kappa b) U_{p-n}(kappa + 2 pi n/l, omega - kappa v)``.
@@ -647,13 +750,26 @@ class MovingTrack:
         uidx = np.array([upairs.index((min(pr), max(pr))) for pr in pairs])
         nup = len(upairs)
         loads = sorted({n for n, _ in upairs})
-        kn = {s: (kap + s * z) ** 4 * self.EI for s in used}  # EI kappa_s^4, (nk,)
+        # kappa_s^4 as two squares: numpy's x ** 4 calls pow (1.4 ms of a 6 ms one-frequency call, measured)
+        k4 = {s: np.square(np.square(kap + s * z)) for s in used}
+        kn = {s: k4[s] * self.EI for s in used}  # EI kappa_s^4, (nk,)
         out = np.zeros((npair, nb, nf), dtype=complex)
         outs = [(out, W, slice(None))]
         if nested:
             coarse = np.zeros((npair, nb, nf), dtype=complex)
             outs.append((coarse, 3.0 * W[:, 1::3], slice(1, None, 3)))
         sp = self.track.support
+        # Euler-Bernoulli point terms: T(kappa_n) = 1/(EI (kappa_n^4 + c^4)) subtracted on the grid
+        c2 = _SUB_C**2
+        if self.kernel is None:
+            sub = {n: 1.0 / (self.EI * (k4[n] + c2 * c2)) for n in loads}
+        else:
+            # Timoshenko: T = e0/(kappa^2 + c^2) + a0/(kappa^4 + c^4) matches 1/D's kappa^-2 and kappa^-4 terms
+            # (e0 = 1/(kGA - m v^2); a0 at omega = 0: it varies by 0.3 % to 100 Hz); the remainder starts at
+            # kappa^-3, ~2000x below the cut kappa^-2 term whose end error needed 730 nodes per zone for 3e-8
+            e00 = self.kernel.tail_coefficients(np.zeros(1), self.v, n_terms=3)[:, 0]
+            tim_T = (e00[0], e00[2] + e00[0] * c2)
+            sub = {n: tim_T[0] / (np.square(kap + n * z) + c2) + tim_T[1] / (k4[n] + c2 * c2) for n in loads}
         kv = kap[:, None] * self.v
         nk = kap.size
         # numpy, not numba: a fused numba kernel of these same forms (numba 0.68.1) measured 0.236 s against
@@ -694,6 +810,8 @@ class MovingTrack:
                         Ua[idx] = -ksl[idx] / (D[n][idx] * Qs)
                     elif n == s_:
                         Ua[idx] = -ksl[idx] / (Qs * D[p][idx])
+                if p == n and sub is not None:
+                    Ua -= sub[n][:, None]  # the whole-line integral of T is added below
                 U[:, a] = Ua
             # (nr, nk) x (nk, 2 nup nc) by einsum, not BLAS: a threaded zgemm/dgemm of these small blocks
             # took 0.5-3 s instead of ~5 ms per solve when the machine was loaded (OpenBLAS threads spinning)
@@ -707,7 +825,7 @@ class MovingTrack:
                     elif sgn[ib] < 0:
                         blk = blk - 1j * R[srow[brow[ib]]]
                     res[:, ib, i0:i0 + nc] = blk[uidx]
-        K_lo, K_hi = kap[0] - h / 2, kap[-1] + h / 2
+        K_lo, K_hi = -zones * z, zones * z  # the window exactly (not from the nodes: the tails are cached on it)
         for a, (n, p) in enumerate(pairs):
             if p != n:
                 continue  # the cross terms fall as kappa^-8: no tail worth adding
@@ -718,18 +836,40 @@ class MovingTrack:
             if self.kernel is not None:
                 # Timoshenko: 1/D = sum_j e_j kappa^-(j+2), e_j of the true omega' = (omega + n omega_s) - kappa v
                 # (kappa^-2 from the shear term); int_{-inf}^{lo} kappa^-q = (-1)^q int_{|lo|}^inf e^{-i b u} u^-q
-                e = self.kernel.tail_coefficients(omega + n * z * self.v, self.v)
+                # to kappa^-8 as the Euler-Bernoulli tail (kappa^-6..-8 by _tail_high: the recursion is unstable there)
+                # less T's expansion e0 sum_k (-c^2)^k kappa^(-2-2k) + a0 sum_k (-c^4)^k kappa^(-4-4k)
+                e = self.kernel.tail_coefficients(omega + n * z * self.v, self.v, n_terms=7)
+                e0, a0 = tim_T
+                for j in range(0, 7, 2):
+                    e[j] -= e0 * (-c2) ** (j // 2)
+                for j in range(2, 7, 4):
+                    e[j] -= a0 * (-c2 * c2) ** ((j - 2) // 4)
+
+                def J(K, bq, q):
+                    return _tail_power_cached(K, bq, q) if q < 6 else _tail_high(K, bq, q)
+
                 for ib, bb in enumerate(b):
-                    t = sum(e[j] * (_tail_power_cached(hi, bb, j + 2) + (-1) ** j * _tail_power_cached(-lo, -bb, j + 2))
-                            for j in range(e.shape[0]))
+                    t = sum(e[j] * (J(hi, bb, j + 2) + (-1) ** j * J(-lo, -bb, j + 2)) for j in range(e.shape[0]))
+                    # T over the whole line: (1/2 pi) int e^{i kappa b}/(kappa^2 + c^2) = exp(-c |b|)/(2 c)
+                    tw = e0 * math.exp(-_SUB_C * abs(bb)) / (2 * _SUB_C) + _sub_kernel_ft(bb, 1.0 / a0)
                     for res, _, _ in outs:
-                        res[a, ib, :] += t / (2 * math.pi) * np.exp(-1j * n * z * bb)
+                        res[a, ib, :] += (t / (2 * math.pi) + tw) * np.exp(-1j * n * z * bb)
                 continue
+            # beyond the window, U - T = sum_q e_q kappa^-q, q = 6, 7, 8 (the Laurent series of 1/D, D = EI kappa^4
+            # - m (w_n - kappa v)^2 at the true kappa, w_n = omega + n omega_s, less T's c^4/(EI kappa^8)), plus the
+            # support part ~ (k_s/l)/(EI^2 kappa^8 P), neglected: ~2e-9 at 2 zones (it is ~3e-7 at 1 zone, baseline).
+            # With e_6..e_8 the 2-zone window's cut fell from 4.6e-8 to <1e-8 at 400 km/h (measured against 6 zones)
+            EI, mm, vv = self.EI, self.m, self.v
+            wn = omega + n * z * vv
+            ecoef = {6: np.full_like(wn, mm * vv**2 / EI**2), 7: -2 * mm * wn * vv / EI**2,
+                     8: (mm * wn**2 / EI + (mm * vv**2 / EI) ** 2 + _SUB_C**4) / EI}
             for ib, bb in enumerate(b):
-                t = _tail_cached(hi, bb) + _tail_cached(-lo, -bb)  # int_{-inf}^{lo} = int_{|lo|}^inf e^{-i b u}
-                # in true kappa the integrand is exp(i kappa b)/(EI kappa^4); the grid carries exp(i kappa~ b)
+                # int_{-inf}^{lo} kappa^-q e^{i kappa b} = (-1)^q int_{|lo|}^inf u^-q e^{-i b u}
+                t = sum(e * (_tail_high(hi, bb, q) + (-1) ** q * _tail_high(-lo, -bb, q)) for q, e in ecoef.items())
+                # in true kappa the integrand is exp(i kappa b) (...); the grid carries exp(i kappa~ b)
+                t = t / (2 * math.pi) + _sub_kernel_ft(bb, EI)
                 for res, _, _ in outs:  # the same window for the nested grid
-                    res[a, ib, :] += t / (2 * math.pi * self.EI) * np.exp(-1j * n * z * bb)
+                    res[a, ib, :] += t * np.exp(-1j * n * z * bb)
         return [res for res, _, _ in outs]
 
     def alpha(self, omega, a: float, b: float, m_max: int, chunk: int = 64, per_zone: int = 216,
@@ -764,6 +904,59 @@ class MovingTrack:
                               zones=m_max + 3 if zones is None else zones)[:, 0]
         z = 2 * math.pi / self.l
         return np.stack([np.exp(1j * z * m * (a + b)) * I[i] for i, m in enumerate(ms)])
+
+    def _interpolated(self, omega, pairs, bvals, chunk: int, P: int, zones: int, nh: int):
+        """Integrals at ``omega`` (> 0, rad/s) by interpolation in frequency where it is proven to ``tol``.
+
+        The integrals times ``exp(-i omega b / v)`` (the phase of the quasi-static peak at ``kappa = omega/v``,
+        which the cross terms at ``b`` = 15-20 m otherwise carry through ~20 rad over 0.2-20 Hz) are
+        interpolated by a quintic spline in ``t = asinh(omega / omega_c)`` (log-like above ``omega_c``,
+        linear below) on nodes ``_INTERP_DT`` apart, computed on the P grid. The spline of these nodes is
+        checked against direct values at every interval's midpoint; an interval is accepted when the
+        check passes there and at the two intervals on either side, and its frequencies are read from the
+        spline of nodes and midpoints together (half the step: ~64x below the checked error for a quintic).
+
+        Returns
+        -------
+        val : ndarray, shape (npair, nb, n_ok), complex
+            The integrals at the accepted frequencies.
+        ok : ndarray of bool, shape (nf,)
+            Accepted frequencies.
+        err : float
+            Largest checked error (relative to the point receptance) of the accepted intervals.
+        """
+        from scipy.interpolate import make_interp_spline
+
+        t = np.arcsinh(omega / _INTERP_WC)
+        n = int(math.ceil((t.max() - t.min()) / _INTERP_DT))
+        none = (np.zeros((len(pairs), bvals.size, 0), dtype=complex), np.zeros(omega.size, bool), 0.0)
+        if n < 6 or 2 * n + 1 > omega.size / 3:  # too few nodes for the spline, or no saving
+            return none
+        tn = np.linspace(t.min(), t.max(), n + 1)
+        tm = 0.5 * (tn[1:] + tn[:-1])
+        both = np.concatenate([tn, tm])
+        wb = _INTERP_WC * np.sinh(both)
+        demod = np.exp(-1j * np.outer(bvals, wb) / self.v) if self.v > 0 else np.ones((bvals.size, wb.size))
+        Ib = self.coefficients(wb, pairs, bvals, chunk=chunk, per_zone=P, zones=zones)
+        ref = np.max(np.abs(Ib[[a * nh + a for a in range(nh)]]), axis=(0, 1))[n + 1:]  # point terms at the midpoints
+        Jb = Ib * demod[None]
+        Jn, Jm = Jb[:, :, :n + 1], Jb[:, :, n + 1:]
+        coarse = make_interp_spline(tn, Jn.reshape(-1, n + 1).T, k=5)(tm).T.reshape(Jm.shape)
+        e = np.max(np.abs(coarse - Jm), axis=(0, 1)) / ref  # (n,)
+        good = e < self.quad.tol
+        acc = good.copy()
+        for d in (1, 2):  # the spline's error spreads to neighbours: demand the checks around too
+            acc[d:] &= good[:-d]
+            acc[:-d] &= good[d:]
+        if not np.any(acc):
+            return none
+        idx = np.clip(np.searchsorted(tn, t, side="right") - 1, 0, n - 1)  # interval of each frequency
+        ok = acc[idx]
+        ta = np.concatenate([tn, tm])
+        o = np.argsort(ta)
+        fine = make_interp_spline(ta[o], Jb.reshape(-1, 2 * n + 1)[:, o].T, k=5)(t[ok]).T.reshape(Jb.shape[:2] + (-1,))
+        ph = np.exp(1j * np.outer(bvals, omega[ok]) / self.v) if self.v > 0 else np.ones((bvals.size, int(ok.sum())))
+        return fine * ph[None], ok, float(np.max(e[acc]))
 
     def receptances(self, omega, X, n_harmonics: int = 0, coupling: str = "coupled", chunk: int = 64) -> np.ndarray:
         """Harmonic receptance matrix between moving wheels.
@@ -814,22 +1007,65 @@ class MovingTrack:
             return float(np.max(np.abs(Ia - Ib) / ref))
 
         if self.quad.per_zone == "auto":
-            sub = omega[np.unique(np.linspace(0, omega.size - 1, min(24, omega.size)).round().astype(int))]
-            for hstep in _STEPS:
-                P = int(math.ceil(z / hstep))
-                # the P grid's midpoints are every third of the 3P grid's: one evaluation gives both
-                fine, coarse = self._integrals(sub, pairs, bvals, chunk, 3 * P, zones, nested=True)
-                err = rel_err(coarse, fine)
-                if err < self.quad.tol:
+            # a grid per frequency: the step the integrand needs varies 3x over 0.2-100 Hz (its peaks sharpen
+            # where the Doppler-shifted track waves propagate: at 250 km/h 64 nodes per zone reach 1e-8 below
+            # 20 Hz, 216 are needed near 72 Hz). Probed at _N_PROBES of the frequencies, all of them climbing the
+            # candidate steps together (the coarse ones cost little); each other frequency takes the finer of
+            # the grids of the two probes around it in |omega|
+            nf = omega.size
+            I = np.zeros((len(pairs), bvals.size, nf), dtype=complex)
+            order = np.argsort(np.abs(omega), kind="stable")
+            # probes cost 3x a frequency per candidate step: for short requests (the N choice's) one in 8
+            npr = min(_N_PROBES, max(8, nf // 8), nf)
+            pos = np.unique(np.linspace(0, nf - 1, npr).round().astype(int))  # in sorted order
+            cands = [int(math.ceil(z / hstep)) for hstep in _STEPS]
+            level = np.full(pos.size, -1)
+            perr = np.zeros(pos.size)
+            for k, Pk in enumerate(cands):
+                todo = np.nonzero(level < 0)[0]
+                if todo.size == 0:
                     break
-            else:
+                # the Pk grid's midpoints are every third of the 3 Pk grid's: one evaluation gives both
+                fine, coarse = self._integrals(omega[order[pos[todo]]], pairs, bvals, chunk, 3 * Pk, zones, nested=True)
+                ref = np.max(np.abs(fine[[a * nh + a for a in range(nh)]]), axis=(0, 1))  # point terms
+                e = np.max(np.abs(coarse - fine) / ref, axis=(0, 1))
+                ok = e < self.quad.tol
+                level[todo[ok]], perr[todo[ok]] = k, e[ok]
+                I[:, :, order[pos[todo[ok]]]] = coarse[:, :, ok]  # the probe's own value on its grid
+            if np.any(level < 0):
                 raise ModelInputError("quadrature.tol", self.quad.tol,
-                                      f"not reached by the wavenumber quadrature (error {err:.1e} with step "
-                                      f"{z / P:.2e} rad/m at {self.v * 3.6:.0f} km/h); raise tol or lower the speed")
+                                      f"not reached by the wavenumber quadrature (error {np.max(e):.1e} with step "
+                                      f"{z / Pk:.2e} rad/m at {self.v * 3.6:.0f} km/h); raise tol or lower the speed")
+            # sorted position i lies between probes pos[r - 1] <= i <= pos[r]
+            r = np.searchsorted(pos, np.arange(nf))
+            kf = np.maximum(level[np.maximum(r - 1, 0)], level[np.minimum(r, pos.size - 1)])
+            kf[pos] = -1  # done
+            ierr = 0.0
+            if self.quad.interpolate and nf >= _INTERP_MIN:
+                # the frequencies on the coarsest grid are where the integrand is smoothest (no sharp wave peaks):
+                # there the receptances are smooth in frequency too, tried by interpolation
+                low = kf == kf[kf >= 0].min() if np.any(kf >= 0) else np.zeros(nf, bool)
+                low &= omega[order] > 0
+                if np.any(low):
+                    sel = order[low]
+                    val, ok, ierr = self._interpolated(omega[sel], pairs, bvals, chunk, cands[kf[low][0]], zones, nh)
+                    I[:, :, sel[ok]] = val
+                    kf[np.nonzero(low)[0][ok]] = -1
+            grid = np.zeros(nf, dtype=int)  # nodes per zone of each frequency, 0: interpolated
+            grid[order[pos]] = [cands[k] for k in level]
+            for k in np.unique(kf[kf >= 0]):
+                sel = order[kf == k]
+                I[:, :, sel] = integrals(omega[sel], cands[k])
+                grid[sel] = cands[k]
+            self.per_zone_f = grid
+            self.per_zone, self.zones = cands[int(level.max())], zones
+            self.quadrature_error = float(max(perr.max(), ierr))
+            I = I.reshape(nh, nh, bvals.size, -1)
         else:
-            P, err = int(self.quad.per_zone), None
-        self.per_zone, self.zones, self.quadrature_error = P, zones, err
-        I = integrals(omega, P).reshape(nh, nh, bvals.size, -1)
+            P = int(self.quad.per_zone)
+            self.per_zone, self.zones, self.quadrature_error = P, zones, None
+            self.per_zone_f = np.full(omega.size, P)
+            I = integrals(omega, P).reshape(nh, nh, bvals.size, -1)
         z = 2 * math.pi / self.l
         nf = omega.size
         A = np.zeros((nh * nw, nh * nw, nf), dtype=complex)
@@ -865,9 +1101,10 @@ class _CachedTrack(MovingTrack):
         def compute():
             A = MovingTrack.receptances(self, omega, X, n_harmonics, coupling, chunk)
             A.flags.writeable = False  # shared between solves
-            return A, self.per_zone, self.zones, self.quadrature_error
+            self.per_zone_f.flags.writeable = False
+            return A, self.per_zone, self.zones, self.quadrature_error, self.per_zone_f
 
-        A, self.per_zone, self.zones, self.quadrature_error = self._cache.memo(key, compute)
+        A, self.per_zone, self.zones, self.quadrature_error, self.per_zone_f = self._cache.memo(key, compute)
         return A
 
 
@@ -1146,7 +1383,7 @@ def solve_moving(system: System, speed: float, f: np.ndarray, *, coupling: str =
         ``S_v(Omega)`` [m^2/(rad/m)].
     n_harmonics : int or "auto"
         N, or chosen as the smallest N whose spectra change by less than ``rtol``
-        from N to N + 1 (on a 64-point subset of the grid).
+        from N to N + 1 (on a subset of the grid: :data:`N_PILOT` points spread evenly by index).
     rtol : float
         Tolerance of the automatic choice.
     quadrature : KappaQuadrature, optional
@@ -1175,11 +1412,18 @@ def solve_moving(system: System, speed: float, f: np.ndarray, *, coupling: str =
     spec = spectrum if spectrum is not None else spectrum_from_params(system.irregularity)
     X = system.wheel_positions()
     quad = quadrature or KappaQuadrature()
-    mt = MovingTrack(system.track, vt, quad) if track_cache is None else _CachedTrack(system.track, vt, quad, track_cache)
+
+    def track(q):
+        return MovingTrack(system.track, vt, q) if track_cache is None else _CachedTrack(system.track, vt, q, track_cache)
+
+    mt = track(quad)
+    # the N choice compares spectra at rtol: its quadrature needs only rtol/1000 (1e-6 at the default; the
+    # measured N = 0 -> 1 change of the baseline, 4.1e-6, moved by 1.3e-8 against the 3e-8 grid)
+    mt_pilot = track(replace(quad, tol=max(quad.tol, 1e-3 * rtol))) if n_harmonics == "auto" else mt
     f_s = vt / system.track.l
     nw = len(X)
 
-    def solve_at(fo, N):
+    def solve_at(fo, N, mt=mt):
         nu, sign = _input_grid(fo, f_s, N)
         om = 2 * np.pi * nu.ravel()
         hs = harmonic_balance(system, mt, om, speed, X, N, coupling, contact_stiffness=contact_stiffness)
@@ -1192,10 +1436,10 @@ def solve_moving(system: System, speed: float, f: np.ndarray, *, coupling: str =
         return parts, own, S
 
     if n_harmonics == "auto":
-        sub = f[np.unique(np.linspace(0, f.size - 1, min(64, f.size)).round().astype(int))]
+        sub = f[np.unique(np.linspace(0, f.size - 1, min(N_PILOT, f.size)).round().astype(int))]
 
         def evaluate(N):
-            parts, _, S = solve_at(sub, N)
+            parts, _, S = solve_at(sub, N, mt_pilot)
             Ys = _base_rows(parts, _INDEX, nw)
             keep = ~np.isnan(Ys[:, 0, 0])
             return np.sum(np.abs(Ys[keep]) ** 2 * S[None], axis=1)

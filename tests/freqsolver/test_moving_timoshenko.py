@@ -72,8 +72,9 @@ def test_kernel_large_kappa_and_tail_coefficients(tim):
 
 def test_euler_bernoulli_limit_moving_receptances(tim):
     """rho -> 0 (kGA -> inf, rhoI -> 0): the Timoshenko kernel's receptances at 250 km/h, N = 1, equal
-    the Euler-Bernoulli ones (same grid) to 1e-10 of the largest (measured 1.1e-12: the lattice sums
-    agree to round-off amplified near the poles, the kappa^-2, -3 tail terms vanish)."""
+    the Euler-Bernoulli ones (same grid) to 1e-10 of the largest (measured 2.3e-12: the lattice sums
+    agree to round-off amplified near the poles; the subtracted kernels and Laurent tails agree in the
+    limit, the kappa^-2, -3 terms vanish)."""
     base = load_system().track
     trE = dataclasses.replace(base, rail_model="timoshenko", rail=dataclasses.replace(base.rail, rho=1e-30))
     grid = 2 * np.pi * np.geomspace(1, 200, 12)
