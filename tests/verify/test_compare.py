@@ -260,18 +260,23 @@ def test_assert_psd_agrees_passes_and_names_the_failing_band(long_log):
     assert ok.pass_rate == pytest.approx(11 / 12)
 
 
-def test_compare_log_channels_and_verdict(long_log):
+def test_compare_log_channels_and_verdict():
     """Two channels (x and 2x): right analytic PSDs pass; a channel compared with a spectrum 4x too small
-    fails every band; mappings of (f, psd) pairs work the same as the callable."""
-    est, dfl = long_log
-    n = LONG
-    x = synth("random_phase", 1, np.random.default_rng(78), n=n, L=int(1.08 * n))[0]
+    fails every band; mappings of (f, psd) pairs work the same as the callable.
+
+    One 64 s random-phase record (the module's N_REC, L_PER: the claims are about compare_log's channels and
+    verdict, not about record length; a 500 s record made its few-bin tail kernels cost 15 s). Its RMS ratio
+    over 2-40 Hz scatters with sd 0.0122 (measured over 400 seeds of this record length; 0.0043 at 500 s,
+    where the tolerance was 0.02): 0.06 is 5 sd. Against the 4x-too-small spectrum the lowest interval end
+    of any band is 2.63 over those 400 seeds (3.0 for this seed), far above 1: every band fails."""
+    x = synth("random_phase", 1, np.random.default_rng(78))[0]
     sig = {"a": x, "b": 2 * x}
     scale = {"a": 1.0, "b": 4.0}
+    dfl = DF_L
     kw = dict(f_range=F_RANGE, confidence=1 - 1e-7, method="random_phase", line_spacing_hz=dfl, mode="fixed")
     comp = compare_log(sig, FS, lambda ch, f: scale[ch] * psd_1dof(f), **kw)
     assert comp.passed and comp.mode == "fixed" and comp.method == "random_phase" and list(comp.channels) == ["a", "b"]
-    assert comp.channels["b"].rms_ratio == pytest.approx(1.0, abs=0.02) and comp.pass_rate == 1.0
+    assert comp.channels["b"].rms_ratio == pytest.approx(1.0, abs=0.06) and comp.pass_rate == 1.0
     assert comp.settings.nperseg == 256
     bad = compare_log(sig, FS, {"a": psd_1dof, "b": psd_1dof}, **kw)
     assert not bad.passed and bad.channels["a"].passed and bad.channels["b"].pass_rate == 0.0
