@@ -1,8 +1,11 @@
 """``verify campaign`` on a real Dask engine: a LocalCluster, a scheduler and workers started as
 subprocesses on 127.0.0.1, a worker killed mid-campaign, a client killed and resumed, bad input.
 
-Tasks are tiny (2 s records, 5 channels summarised) so the file stays within ~60 s on 2 cores;
-the statistics of the verdicts are the business of the packaged campaigns, not of these tests.
+Tasks are tiny (2 s records, 5 channels summarised) and few (2 on the LocalCluster and on the
+scheduler, 3 for the resume) so the file stays within ~60 s on 2 cores; the statistics of the verdicts
+are the business of the packaged campaigns, not of these tests. The baseline's fixed task computed in
+this process is shared (tests/conftest.py ``run_task_once``) by the bit-for-bit test, the moving-frame
+test and tests/verify/test_summary.py.
 """
 
 from __future__ import annotations
@@ -59,9 +62,10 @@ def _results(out: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def four(tmp_path_factory):
-    """The 4-task campaign (baseline and one study case, 2 seeds) run on a LocalCluster of 2 workers."""
+    """The 2-task campaign (baseline and one study case, seed 1) run on a LocalCluster of 2 workers
+    (the name is from when it had 2 seeds: 4 tasks)."""
     d = tmp_path_factory.mktemp("camp4")
-    camp = load_campaign(_campaign(d / "four.toml", "[1, 2]", extra="keep_logs = true"))
+    camp = load_campaign(_campaign(d / "four.toml", "[1]", extra="keep_logs = true"))
     res = run_campaign(camp, d / "out", workers=2, progress=False)
     return camp, d / "out", res
 
@@ -105,7 +109,7 @@ def cluster(tmp_path_factory):
 
 def test_local_cluster_campaign_complete_and_tidy(four):
     camp, out, res = four
-    assert res["n_tasks"] == 4 and res["finished"] == 4 and not res["errors"]
+    assert res["n_tasks"] == 2 and res["finished"] == 2 and not res["errors"]
     results = _results(out)
     assert set(results) == set(camp.tasks)
     t = read_table(out / "campaign.parquet")
@@ -125,12 +129,13 @@ def test_local_cluster_campaign_complete_and_tidy(four):
         assert int(log.metadata["seed"]) == r["config"]["seed"] and not log.partial
 
 
-def test_task_equals_in_process_run_bit_for_bit(four):
-    """A task computed by a Dask worker equals the same task computed here (one worker, no Dask)."""
+def test_task_equals_in_process_run_bit_for_bit(four, run_task_once):
+    """A task computed by a Dask worker equals the same task computed here (one worker, no Dask): the
+    baseline's, which test_moving_task_judged_in_its_own_frame computes here too (shared)."""
     camp, out, _ = four
     results = _results(out)
-    key = sorted(camp.tasks)[0]
-    here = run_task(camp.tasks[key], None, False)
+    (key,) = [k for k, spec in camp.tasks.items() if spec["case"] == "baseline"]
+    here = run_task_once(camp.tasks[key])
     assert _stable(here) == _stable(results[key])
 
 
@@ -142,7 +147,7 @@ def test_scheduler_subprocess_with_a_worker_killed(four, cluster, tmp_path):
 
     camp, out4, _ = four
     out = tmp_path / "via-scheduler"
-    proc = subprocess.Popen([str(BIN / "verify"), "campaign", str(_campaign(tmp_path / "four.toml", "[1, 2]")),
+    proc = subprocess.Popen([str(BIN / "verify"), "campaign", str(_campaign(tmp_path / "four.toml", "[1]")),
                              "--out", str(out), "--scheduler", cluster, "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     killed = None
@@ -267,7 +272,7 @@ def test_departures_and_calibration_from_task_summaries():
     assert (cm["task"]["k"], cm["task"]["n"], cm["coverage"]["all"]["k"]) == (0, 2, 4)
 
 
-def test_moving_task_judged_in_its_own_frame(tmp_path):
+def test_moving_task_judged_in_its_own_frame(tmp_path, run_task_once):
     """A moving task carries the moving-frame verdict; its band powers reproduce each verdict's
     ratio (measured over the analytic of its own frame) to the difference of the two analytic
     grids' integration (< 3 %), and the aggregate shows the moving calibration and the departure."""
@@ -277,7 +282,7 @@ def test_moving_task_judged_in_its_own_frame(tmp_path):
     assert len(camp.tasks) == 2
     (tmp_path / "o" / "tasks").mkdir(parents=True)
     for k, spec in camp.tasks.items():
-        r = run_task(spec, None, False)
+        r = run_task_once(spec)  # the fixed one is also the LocalCluster campaign's baseline task
         mode = r["config"]["mode"]
         assert r["analytic"].startswith("moving frame" if mode == "moving" else "stationary")
         for c in r["channels"].values():

@@ -165,12 +165,12 @@ def test_not_json_names_the_file(tmp_path):
 
 # --------------------------------------------------------------------------- a small campaign's task
 
-def test_campaign_task_sections_validate(tmp_path):
+def test_campaign_task_sections_validate(tmp_path, run_task_once):
     """A campaign task (2 s, fixed, the baseline) keeps the mode's channel, Welch, transfer and lines
     sections; they validate against the schema's records once the campaign's own band powers
     (``power_est``, ``power_stationary``: verify.campaign._with_band_powers) are set aside, and read
     into the records with those powers kept in each band's ``extra``."""
-    from verify.campaign import load_campaign, run_task
+    from verify.campaign import load_campaign
 
     p = tmp_path / "one.toml"
     p.write_text(f"""
@@ -187,7 +187,7 @@ seeds = [1]
 duration_s = 2.0
 """)
     (spec,) = load_campaign(p).tasks.values()
-    r = run_task(spec, None, False)
+    r = run_task_once(spec)  # the same task as test_campaign's baseline task: computed once per session
     assert set(r["channels"]) == set(json.loads(CHANNELS))
     for name, ch in r["channels"].items():
         plain = {**ch, "bands": [{k: v for k, v in b.items() if k not in ("power_est", "power_stationary")}
