@@ -248,6 +248,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-use", action="store_true", help="also time import + first solve in fresh processes "
                     "(numba cache empty / filled; ~15 s)")
     args = ap.parse_args(argv)
+    # the solve at its fastest: the compiled chain, which a sweep uses (solve's own default is the numpy
+    # reference, freqsolver.solver._compiled); RAILVIB_NUMBA=0 in the caller's environment times numpy instead
+    os.environ.setdefault("RAILVIB_NUMBA", "1")
+    print(f"engine: {'numpy reference' if os.environ['RAILVIB_NUMBA'].strip() == '0' else 'compiled chain'} "
+          f"(RAILVIB_NUMBA={os.environ['RAILVIB_NUMBA']})")
     rep_solve, rep_study, rep_lin = (5, 2, 3) if args.quick else (15, 5, 7)
 
     print(f"freqsolver benchmark{' (quick)' if args.quick else ''}: Python {platform.python_version()}, "
