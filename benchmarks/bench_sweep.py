@@ -103,13 +103,14 @@ def accuracy(step: int = 1) -> None:
 
 
 def _warm_worker() -> float:
-    """Import freqsolver and run one small solve in this (worker) process; returns the wall time [s]."""
+    """Import freqsolver and run one small solve in this (worker) process, on the compiled chain as a sweep
+    solves (loading numba's cached kernels is a process's first-use cost); returns the wall time [s]."""
     t0 = time.perf_counter()
     import numpy as np
 
     from freqsolver import load_system, solve
 
-    solve(load_system(), speed_kmh=250, f=np.geomspace(0.5, 100.0, 8))
+    solve(load_system(), speed_kmh=250, f=np.geomspace(0.5, 100.0, 8), engine="compiled")
     return time.perf_counter() - t0
 
 
@@ -188,6 +189,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one repeat, fewer samples")
     ap.add_argument("--accuracy", action="store_true", help="band RMS accuracy of the smoke sweep, then exit")
+    ap.add_argument("--scale", type=int, default=1, help="samples x this (a longer sweep: the scheduler's "
+                    "per-task overhead and the client's share of the 2 cores weigh less)")
     ap.add_argument("--ab", metavar="DIR", help="in-process A/B against the source tree DIR (e.g. a main checkout), "
                     "then exit")
     args = ap.parse_args(argv)
@@ -203,7 +206,8 @@ def main(argv=None) -> int:
     rows, warmups = [], []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for n_freq, n_samples in ((500, 96 if args.quick else 320), (2000, 32 if args.quick else 96)):
+        for n_freq, n_samples in ((500, (96 if args.quick else 320) * args.scale),
+                                  (2000, (32 if args.quick else 96) * args.scale)):
             sw = make_sweep(tmp, n_freq, n_samples)
             evaluate_chunk(sw.model, sw.names, sw.X[:2])  # this process's first use (numba cache)
             t, c = [], []
