@@ -80,8 +80,8 @@ def _add_frame_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frame", choices=("stationary", "moving"), default="stationary",
                    help="'stationary': the paper's method (wheels fixed over the track, irregularity moving under "
                         "them); 'moving': the vehicle moving over the discrete supports (moving-load receptances, "
-                        "sleeper passing, deterministic lines; no sleeper/ballast channels; about 0.3 s instead of "
-                        "~20 ms of CPU per solve of 2000 frequencies); default %(default)s")
+                        "sleeper passing, deterministic lines; no sleeper/ballast channels; about 0.07 s instead of "
+                        "~12 ms of CPU per solve of 2000 frequencies); default %(default)s")
 
 
 def _add_contact_options(p: argparse.ArgumentParser) -> None:
