@@ -64,12 +64,12 @@ def child(mode: str, duration: float, out: str) -> None:
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _one(python: str, env_extra: dict, mode: str, duration: float, out: Path) -> dict:
-    env = dict(os.environ, **env_extra)
+def _one(python: str, checkout: bool, mode: str, duration: float, out: Path) -> dict:
+    """One child run: this checkout (its root on ``PYTHONPATH``) or what ``python`` has installed."""
+    env = dict(os.environ)
     env.pop("PYTHONPATH", None)
-    if python == sys.executable and not env_extra.get("_OLD"):  # this checkout, whatever the interpreter has installed
+    if checkout:
         env["PYTHONPATH"] = str(ROOT)
-    env.pop("_OLD", None)
     p = subprocess.run([python, __file__, "--child", mode, str(duration), str(out)], capture_output=True, text=True,
                        env=env, check=True)
     return json.loads(p.stdout.strip().splitlines()[-1])
@@ -94,15 +94,15 @@ def compare_logs(a: Path, b: Path) -> tuple[int, int, float]:
 
 
 def bench(mode: str, repeats: int, old_python: str, duration: float) -> None:
-    variants = {"old": (old_python, {"_OLD": "1"}), "new": (sys.executable, {})}
+    variants = {"old": (old_python, False), "new": (sys.executable, True)}
     names = list(variants)
     res: dict[str, list[dict]] = {n: [] for n in names}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
             order = names[i % len(names):] + names[:i % len(names)]
             for n in order:
-                py, env = variants[n]
-                res[n].append(_one(py, env, mode, duration, Path(tmp) / f"{n}{i}.mcap"))
+                py, checkout = variants[n]
+                res[n].append(_one(py, checkout, mode, duration, Path(tmp) / f"{n}{i}.mcap"))
         diffs = {n: compare_logs(Path(tmp) / "old0.mcap", Path(tmp) / f"{n}0.mcap") for n in names[1:]}
     sim = res["old"][0]["simulated"]
     cpu = {n: float(np.median([r["cpu"] / r["simulated"] for r in res[n]])) for n in names}

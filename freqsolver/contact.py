@@ -707,19 +707,6 @@ def slepian_force(f, S, P0: float, slope, t):
     return P0 * a0 + slope * a1, P0 * b0 + slope * b1
 
 
-def _slepian_parts(f, S, t):
-    """``((1 - R/R0, R'/(-R''0)), (their derivatives))``: the Slepian force is linear in ``P0`` and the slope.
-
-    The covariance and its derivatives are the trapezoidal rule in f, as products of the
-    (nt, nf) cosine and sine tables with the rule's weights times ``S``, ``w S``, ``w^2 S``
-    (:func:`_trig_sums`; the three trapezoids over (nt, nf) temporaries took 0.55 s per wheel on
-    `verify run`'s 8000-line grid, measured). The same history is asked for by
-    every seed of a campaign case and both safety laws: the last results are kept, keyed by the
-    arrays' bytes (:func:`_slepian_cached`).
-    """
-    return _slepian_cached(np.ascontiguousarray(f, float), np.ascontiguousarray(S, float), np.ascontiguousarray(t, float))
-
-
 def _trig_sums(t, w, U):
     """``C[i, k] = sum_f U[i, f] cos(w_f t_k)`` and ``S[i, k]`` with ``sin``, for t on a uniform grid from 0.
 
@@ -765,9 +752,19 @@ _SLEPIAN_CACHE: "dict[bytes, tuple]" = {}
 _SLEPIAN_CACHE_SIZE = 16
 
 
-def _slepian_cached(f, S, t):
+def _slepian_parts(f, S, t):
+    """``((1 - R/R0, R'/(-R''0)), (their derivatives))``: the Slepian force is linear in ``P0`` and the slope.
+
+    The covariance and its derivatives are the trapezoidal rule in f, as products of the
+    (nt, nf) cosine and sine tables with the rule's weights times ``S``, ``w S``, ``w^2 S``
+    (:func:`_trig_sums`; the three trapezoids over (nt, nf) temporaries took 0.55 s per wheel on
+    `verify run`'s 8000-line grid, measured). The same history is asked for by
+    every seed of a campaign case and both safety laws: the last results are kept, keyed by the
+    arrays' bytes, read-only.
+    """
     import hashlib
 
+    f, S, t = (np.ascontiguousarray(a, float) for a in (f, S, t))
     key = hashlib.blake2b(b"".join(a.tobytes() for a in (f, S, t)) + repr((f.size, S.size, t.size)).encode(),
                           digest_size=20).digest()
     hit = _SLEPIAN_CACHE.get(key)

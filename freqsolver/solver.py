@@ -99,6 +99,11 @@ def track_response(track, omega, X, coupling: str = "coupled", *, engine=None):
 ENGINES = (None, "numpy", "compiled")
 
 
+def _check_engine(engine) -> None:
+    if engine not in ENGINES:
+        raise ModelInputError("engine", engine, "must be None (the default: numpy), 'numpy' or 'compiled'")
+
+
 def _engine_name(engine) -> str:
     """The engine a solve will use: ``"numpy"`` or ``"compiled"``."""
     return "compiled" if _compiled(engine) is not None else "numpy"
@@ -114,8 +119,7 @@ def _compiled(engine=None):
     after ~100 solves, i.e. in sweeps (which ask for it), not in one command's few solves. numba is
     imported here, on first use, and never under ``RAILVIB_NUMBA=0``.
     """
-    if engine not in ENGINES:
-        raise ModelInputError("engine", engine, "must be None (the default: numpy), 'numpy' or 'compiled'")
+    _check_engine(engine)
     env = os.environ.get("RAILVIB_NUMBA", "").strip()
     if env == "0" or (env != "1" and engine != "compiled"):
         return None
@@ -365,8 +369,7 @@ def solve(system: System, speed_kmh: float | None = None, f=None, *, speed: floa
         raise ModelInputError("coupling", coupling, "must be 'coupled' or 'independent'")
     if frame not in ("stationary", "moving"):
         raise ModelInputError("frame", frame, "must be 'stationary' or 'moving'")
-    if engine not in ENGINES:
-        raise ModelInputError("engine", engine, "must be None (the default: numpy), 'numpy' or 'compiled'")
+    _check_engine(engine)  # here too: the moving frame never asks for the chain
     nw = len(system.vehicle.wheel_x)
     k_given = check_contact(contact, closure, contact_stiffness, nw)
     if frame == "moving":

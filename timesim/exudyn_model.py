@@ -245,6 +245,17 @@ def _solve_quietly(mbs, s: IntegratorSettings, n_steps: int, pre, post, reuse_pa
         cfg.suppressWarnings, cfg.printToConsole = old
 
 
+def _state_views(mbs) -> tuple:
+    """Views on Exudyn's own state vectors ``q, q_t, q_tt`` (``systemData.GetODE2Coordinates(copy=False)`` ...).
+
+    They hold the numbers ``GetNodeOutput`` returns, without its calls (3 per recorded step in ``fixed``, 6 in
+    ``moving``: ~10 % of a fixed run, measured). Take them inside a step function: the solver allocates the
+    vectors when it starts (their address then stays for the whole solve, checked at every step of a run).
+    """
+    sd = mbs.systemData
+    return sd.GetODE2Coordinates(copy=False), sd.GetODE2Coordinates_t(copy=False), sd.GetODE2Coordinates_tt(copy=False)
+
+
 def _fetch_inputs(inputs: Callable, k: int, block: int, m: int) -> np.ndarray:
     """``inputs(k, k + block)`` as a float array of at least ``m`` rows (the applied ones)."""
     u = np.asarray(inputs(k, k + block), dtype=float)
@@ -456,25 +467,19 @@ class LinearTwin:
                          ubuf[:, :nb].copy())
             state["j"] = 0
 
-        views: list = []  # Exudyn's own state vectors, taken at the first step (the solver has allocated them)
+        views: list = []  # q, q_t, q_tt and the observed entries, taken at the first step (_state_views)
 
         def record(k, inside=True):
             """The state now is step k's: store it (the inputs of step k are in the current block)."""
             j = state["j"]
             if inside:
-                # read through views on Exudyn's state vectors (systemData.GetODE2Coordinates(copy=False)): the same
-                # numbers as GetNodeOutput, without its three calls per logged step (~10 % of a fixed run)
                 if not views:
-                    sd, off = mbs.systemData, mbs.GetNodeODE2Index(obs_node)
-                    take = slice(off, off + no) if contiguous else pos + off
-                    views.extend(v[take] if contiguous else v for v in (
-                        sd.GetODE2Coordinates(copy=False), sd.GetODE2Coordinates_t(copy=False),
-                        sd.GetODE2Coordinates_tt(copy=False)))
-                    views.append(slice(None) if contiguous else take)
-                sel = views[3]
-                buf[0, :, j] = views[0][sel]
-                buf[1, :, j] = views[1][sel]
-                buf[2, :, j] = views[2][sel]
+                    off = mbs.GetNodeODE2Index(obs_node)
+                    views.extend((*_state_views(mbs), slice(off, off + no) if contiguous else pos + off))
+                q, qt, qtt, sel = views
+                buf[0, :, j] = q[sel]
+                buf[1, :, j] = qt[sel]
+                buf[2, :, j] = qtt[sel]
             elif contiguous:
                 buf[0, :, j] = get_out(obs_node, OVq)[:no]
                 buf[1, :, j] = get_out(obs_node, OVv)[:no]
@@ -706,7 +711,9 @@ class MovingContactTwin:
         # the elements under the wheels at the current step, rewritten in place by the pre-step function
         # (the contact law's user force reads them)
         self._idx, self._d = idx0[0].copy(), d0[0].copy()
-        self._rows_now: list = [None, None, None]  # the same rows as lists, for the contact law in plain floats
+        # the same rows as lists, for the contact law in plain floats (t = 0 until the first step)
+        self._rows_now: list = [self._idx.tolist(), self._d.tolist(), [0.0] * nw]
+        self._scalar_law = False
         self.law = law
         self._r_now = np.zeros(nw)
         self._legacy = _legacy_loop()
@@ -725,7 +732,8 @@ class MovingContactTwin:
                 Fu[idx.ravel()] = (-c[:, None] * d).ravel()  # wheels are metres apart: no coordinate twice
                 return Fu
 
-            if law.scalar is not None and not self._legacy:
+            self._scalar_law = law.scalar is not None and not self._legacy
+            if self._scalar_law:
                 contact_force = self._scalar_contact_force(xs, law.scalar)
             extra = {"forceUserFunction": contact_force}
         self._obj_c = mbs.AddObject(ObjectGenericODE2(nodeNumbers=self._nodes[:2], massMatrix=empty, dampingMatrix=empty,
@@ -736,10 +744,9 @@ class MovingContactTwin:
         """The contact law's user force in plain floats: reads the 5 coordinates of each contact from the
         list ``q`` (never converts its ~250 entries), returns the force as an array with 20 entries set.
 
-        The step's rows as lists come from the pre-step function (:attr:`_rows_now`), once per step
-        rather than once per Newton iteration (7.6 per step)."""
-        idx, d, r_now = self._idx, self._d, self._r_now
-        nw = idx.shape[0]
+        The step's rows as lists come from the pre-step function (:attr:`_rows_now`, converted once per
+        block of steps) rather than once per Newton iteration (7.6 per step)."""
+        nw = self._idx.shape[0]
         xs = [float(v) for v in xs]
         Fu = np.zeros(self._nc)
         touched: list = []
@@ -747,8 +754,6 @@ class MovingContactTwin:
 
         def contact_force(mbs_, t, item, q, q_t):
             nonlocal touched
-            if rows[0] is None:  # before the first step (the initial accelerations): the arrays hold t = 0
-                rows[:] = [idx.tolist(), d.tolist(), r_now.tolist()]
             I, W, r = rows
             Fu[touched] = 0.0
             vals = []
@@ -846,16 +851,19 @@ class MovingContactTwin:
         nw = wd.size
         V = self.speed
         nc = self._nc
-        law = self.law is not None
-        state = {"u": None, "u0": 1, "j": 0, "trip": None, "F": None, "idx": None, "d": None, "loc": None}
+        law, scalar_law = self.law is not None, self._scalar_law
+        state = {"u": None, "u0": 1, "j": 0, "trip": None, "F": None, "idx": None, "d": None, "r": None, "dofs": None}
 
         def fetch(k):
             # the whole block's contact geometry and matrices at once, at the times Exudyn will give the
             # step functions (t_k = k dt, bit for bit); per step only the hand-over to Exudyn is left
             u = _fetch_inputs(inputs, k, block, nw)
             t = np.arange(k, k + block) * dt
-            trip, F, idx, d = self._contact_block(t, np.ascontiguousarray(u[:nw].T))
-            state.update(u=u, u0=k, trip=trip, F=F, idx=idx, d=d, loc=idx[:, :, :4] - 10)
+            r = np.ascontiguousarray(u[:nw].T)
+            trip, F, idx, d = self._contact_block(t, r)
+            state.update(u=u, u0=k, trip=trip, F=F, idx=idx, d=d, r=r, dofs=np.ascontiguousarray(idx[:, :, :4]))
+            if scalar_law:  # the law's rows as lists, once per block
+                state["rows"] = (idx.tolist(), d.tolist(), r.tolist())
 
         fetch(1)
         # only [:, :nb] of the buffers, written in this run, ever leaves (flush)
@@ -879,15 +887,18 @@ class MovingContactTwin:
             Kc.SetWithSparseMatrix(state["trip"][i], nc, nc, useDenseMatrix=False)
             set_param(obj_c, "stiffnessMatrix", Kc)
             set_param(obj_c, "forceVector", state["F"][i])
-            if law:  # the contact law's user force reads this step's elements and irregularity
+            # the contact law's user force reads this step's elements and irregularity
+            if scalar_law:
+                I, W, R = state["rows"]
+                rows_now[:] = [I[i], W[i], R[i]]
+            elif law:
                 idx_now[:] = state["idx"][i]
                 d_now[:] = state["d"][i]
-                r_now[:] = state["u"][:nw, i]
-                rows_now[:] = [idx_now.tolist(), d_now.tolist(), r_now.tolist()]
+                r_now[:] = state["r"][i]
             return True
 
         nv, nr = self._nodes[0], self._nodes[1]
-        views: list = []  # taken at the first recorded step (the solver has allocated the vectors)
+        views: list = []  # q, q_t, q_tt, taken at the first recorded step (_state_views)
 
         def flush():
             nb = state["j"]
@@ -895,7 +906,7 @@ class MovingContactTwin:
             if not nb:
                 return
             ks = kbuf[:nb].copy()
-            geo = self.contact(ks * dt)  # the same times as the steps'
+            geo = self.contact(ks * dt)  # the steps' times again: one call per block, cheaper than keeping rows per step
             g, g1, g2 = geo[1:4]
             qr, qrt, qrtt = bufq[0, :nb], bufq[1, :nb], bufq[2, :nb]
             qv = bufv[0, :, :nb].copy()
@@ -920,20 +931,19 @@ class MovingContactTwin:
                 return True
             j = state["j"]
             i = k - state["u0"]  # this step's row of the current input block (the pre-step fetched it)
-            if not views:  # Exudyn's own state vectors (the same numbers as GetNodeOutput, without 6 calls a step)
-                sd = mbs.systemData
-                views.extend((sd.GetODE2Coordinates(copy=False), sd.GetODE2Coordinates_t(copy=False),
-                              sd.GetODE2Coordinates_tt(copy=False)))
-                off_v, off_r = mbs.GetNodeODE2Index(nv), mbs.GetNodeODE2Index(nr)
-                views.extend((slice(off_v, off_v + 10), off_r))
-            q, qt, qtt, veh, off_r = views
-            bufv[0, :, j] = q[veh]
-            bufv[1, :, j] = qt[veh]
-            bufv[2, :, j] = qtt[veh]
-            loc = state["loc"][i] + off_r
-            bufq[0, j] = q[loc]
-            bufq[1, j] = qt[loc]
-            bufq[2, j] = qtt[loc]
+            if not views:
+                # the nodes hold q in its own order (vehicle, rail, supports): a contact's rail coordinates index them
+                if (mbs.GetNodeODE2Index(nv), mbs.GetNodeODE2Index(nr)) != (0, 10):
+                    raise RuntimeError("moving twin: the vehicle and rail nodes are not q[0:10] and q[10:]")
+                views.extend(_state_views(mbs))
+            q, qt, qtt = views
+            bufv[0, :, j] = q[:10]
+            bufv[1, :, j] = qt[:10]
+            bufv[2, :, j] = qtt[:10]
+            dofs = state["dofs"][i]
+            bufq[0, j] = q[dofs]
+            bufq[1, j] = qt[dofs]
+            bufq[2, j] = qtt[dofs]
             bufu[:, j] = state["u"][:, i]
             kbuf[j] = k
             state["j"] = j + 1
