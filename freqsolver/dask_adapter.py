@@ -174,6 +174,28 @@ def check_scheduler(scheduler: str, *, warn: bool = True) -> str | None:
     return msg
 
 
+def _ignore_sigint_plugin():
+    """A worker plugin for the local cluster: its worker processes ignore SIGINT (set up again on a restarted one).
+
+    A Ctrl-C goes to the terminal's whole process group. This process answers it (the command stops with one
+    line and closes the cluster, :mod:`freqsolver.interrupt`); a worker that took it too printed asyncio's
+    ``KeyboardInterrupt`` traceback, 66 lines per worker (seen with ``freqsolver sweep`` and ``verify
+    campaign``). SIGTERM stays as it is: the nannies stop their workers with it. (A class made here, not at
+    module level: ``distributed`` is imported only when a cluster is used; cloudpickle ships it by value.)
+    """
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class IgnoreSigint(WorkerPlugin):
+        def setup(self, worker) -> None:
+            import signal
+            import threading
+
+            if threading.current_thread() is threading.main_thread():  # signal handlers: the main thread only
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    return IgnoreSigint()
+
+
 @contextlib.contextmanager
 def open_client(scheduler: str | None = None, workers: int | None = None, *, timeout_s: float | None = None) -> Iterator:
     """A connected :class:`distributed.Client` (closed, with its local cluster, on exit).
@@ -216,6 +238,7 @@ def open_client(scheduler: str | None = None, workers: int | None = None, *, tim
                                    silence_logs=40)  # logging.ERROR: no worker chatter on the console
         client = Client(cluster)
         try:
+            client.register_plugin(_ignore_sigint_plugin(), name="railvib-ignore-sigint")
             yield client
         finally:
             client.close()

@@ -204,3 +204,34 @@ def test_unreadable_file_and_unreachable_scheduler(tmp_path, capsys, monkeypatch
     assert cli.main(["sweep", str(f), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9"]) == 2
     err = capsys.readouterr().err
     assert "--scheduler" in err and "Traceback" not in err
+
+
+def test_a_ctrl_c_to_the_whole_group_gives_one_line_and_resume_completes(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group, the local cluster's worker processes too: the
+    command answers with exit 130 and its one line, and no worker prints a traceback (they ignore SIGINT:
+    freqsolver.dask_adapter._ignore_sigint_plugin; before, each printed asyncio's 66-line KeyboardInterrupt
+    traceback); ``--resume`` as the line says then completes."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    body = SMALL.replace("n = 8\nchunk = 10", "n = 64\nchunk = 4")  # 320 samples in 80 chunks: still running
+    toml = _write(tmp_path / "long.toml", body)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "freqsolver", "sweep", str(toml), "--out", str(out), "--workers", "2", "--no-progress"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    t0 = time.monotonic()
+    while not any((out / "chunks").glob("*.npy")) and p.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
+    assert p.poll() is None, "the sweep ended before the first chunk could be interrupted"
+    os.killpg(p.pid, signal.SIGINT)  # what the terminal sends on Ctrl-C
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err and len(lines) == 1 and "interrupted (SIGINT)" in lines[0], err
+    assert "--resume" in lines[0]
+    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (out / "summary.json").exists() and len(list((out / "chunks").glob("*.npy"))) == 80
